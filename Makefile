@@ -1,0 +1,23 @@
+# Two entry points, each sets up a virtual environment from the project's own files first.
+#   make bench   -> installs, then runs the whole benchmark (python -m bench run --all)
+#   make test    -> installs, then runs the test suite
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup test bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+
+setup: $(BIN)/python
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+bench: setup
+	$(BIN)/python -m bench run --all
+
+clean:
+	rm -rf $(VENV) *.egg-info
