@@ -1,0 +1,143 @@
+"""Closed-loop runner: any object with an ``act`` method on a case, timed the same way for all.
+
+Each step ``t``: the bench measures ``y = h(x)``, hands ``Measurement(t, y, y_sp, d, x)`` to
+``controller.act`` (timed with ``time.perf_counter_ns`` around the call only), validates and clips
+the raw action to the bounds (counting a violation when clipping changed it), steps the true plant
+in force at ``t`` with the disturbance readings ``d[t]`` and ``d[t+1]``, and — for learners — calls
+``controller.observe`` with the next measurement (timed separately as learning time).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controllers.base import Measurement
+
+__all__ = ["Trajectory", "run_closed_loop", "WARMUP_CALLS"]
+
+#: act calls excluded from the timing statistics (first-call allocations, caches)
+WARMUP_CALLS = 5
+
+
+@dataclass
+class Trajectory:
+    """A closed-loop record; arrays have one row per step ``t = 0 … n−1`` (``y_final`` is the
+    output after the last step)."""
+
+    case: str
+    controller: str
+    seed: int
+    dt: float
+    t: np.ndarray          # step times in plant time units, (n,)
+    y: np.ndarray          # (n, ny)
+    y_sp: np.ndarray       # (n, ny)
+    u_raw: np.ndarray      # (n, nu) what the controller returned
+    u: np.ndarray          # (n, nu) what was applied (clipped to the bounds)
+    d: np.ndarray          # (n, nd)
+    x: np.ndarray          # (n, nx)
+    act_ns: np.ndarray     # (n,) wall time of every act call
+    learn_ns: np.ndarray   # (n,) wall time of every observe call (0 for non-learners)
+    y_final: np.ndarray    # (ny,)
+    eps: np.ndarray        # (ny,)
+    segments: list[tuple[int, int]]
+    events: list[int] = field(default_factory=list)
+    u_min: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    u_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    y0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    @property
+    def clipped(self) -> np.ndarray:
+        """Steps where the raw action was outside the bounds."""
+        return np.any(self.u_raw != self.u, axis=1)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        keys = ("t", "y", "y_sp", "u_raw", "u", "d", "x", "act_ns", "learn_ns", "y_final", "eps",
+                "u_min", "u_max", "y0")
+        out = {k: np.asarray(getattr(self, k)) for k in keys}
+        out["segments"] = np.asarray(self.segments, dtype=np.int64).reshape(-1, 2)
+        out["events"] = np.asarray(self.events, dtype=np.int64)
+        return out
+
+    def save(self, path: str) -> None:
+        """Write as ``.npz`` atomically (temporary file, then rename)."""
+        import json
+        import os
+        tmp = f"{path}.tmp.npz"
+        meta = json.dumps({"case": self.case, "controller": self.controller, "seed": self.seed, "dt": self.dt,
+                           "stats": self.stats})
+        np.savez_compressed(tmp, meta=np.array(meta), **self.arrays())
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str) -> "Trajectory":
+        import json
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            a = {k: z[k] for k in z.files if k != "meta"}
+        return cls(case=meta["case"], controller=meta["controller"], seed=meta["seed"], dt=meta["dt"],
+                   stats=meta.get("stats", {}), segments=[tuple(map(int, s)) for s in a.pop("segments")],
+                   events=[int(e) for e in a.pop("events")], **a)
+
+
+def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | None = None,
+                    measurement_noise: float = 0.0) -> Trajectory:
+    """Run ``controller`` on ``case``'s evaluation scenario.
+
+    ``measurement_noise`` (std, output units, off by default; SPEC §1.1 optional noise) is drawn
+    from ``numpy.random.default_rng(seed)``."""
+    plant0 = case.plant
+    n, nx, nu, ny, nd = case.n_steps, plant0.nx, plant0.nu, plant0.ny, plant0.nd
+    sp, dist = case.setpoints, case.d
+    rng = np.random.default_rng(seed)
+    changes = dict(case.plants_by_step())
+    plant = changes[0]
+
+    T = np.arange(n) * case.dt
+    Y, X = np.empty((n, ny)), np.empty((n, nx))
+    U_raw, U = np.empty((n, nu)), np.empty((n, nu))
+    act_ns, learn_ns = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    learns = bool(getattr(controller, "learns_online", False))
+    observe = getattr(controller, "observe", None)
+
+    x = np.array(case.x0, dtype=float)
+    if hasattr(controller, "reset"):
+        controller.reset()
+    clock = time.perf_counter_ns
+    y = plant.output(x)
+    if measurement_noise:
+        y = y + rng.normal(0.0, measurement_noise, ny)
+    m = Measurement(0, y, sp[0], dist[0], x.copy())
+    for t in range(n):
+        if t in changes:
+            plant = changes[t]
+        t0 = clock()
+        u = controller.act(m)
+        act_ns[t] = clock() - t0
+        u_raw, u_applied, _ = plant.check_action(u)
+        Y[t], X[t], U_raw[t], U[t] = m.y, x, u_raw, u_applied
+        x = plant.step(x, u_applied, dist[t], dist[t + 1])
+        y = plant.output(x)
+        if measurement_noise:
+            y = y + rng.normal(0.0, measurement_noise, ny)
+        m = Measurement(t + 1, y, sp[min(t + 1, n - 1)], dist[t + 1], x.copy())
+        if learns and observe is not None:
+            t0 = clock()
+            observe(m, u_applied)
+            learn_ns[t] = clock() - t0
+    stats = dict(controller.stats()) if hasattr(controller, "stats") else {}
+    return Trajectory(
+        case=case.name, controller=name or getattr(controller, "name", type(controller).__name__), seed=seed,
+        dt=case.dt, t=T, y=Y, y_sp=sp.copy(), u_raw=U_raw, u=U, d=dist[:n].reshape(n, nd).copy(), x=X,
+        act_ns=act_ns, learn_ns=learn_ns, y_final=y, eps=np.asarray(case.eps, dtype=float),
+        segments=[(s.start, s.stop) for s in case.segments], events=[e.t for e in case.events],
+        u_min=np.asarray(plant0.u_min, dtype=float), u_max=np.asarray(plant0.u_max, dtype=float),
+        y0=plant0.output(np.asarray(case.x0, dtype=float)), stats=stats,
+    )

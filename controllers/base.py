@@ -1,0 +1,79 @@
+"""The one interface every controller implements (DESIGN: reset, act, and for learners
+observe/train), plus the measurement record the bench hands to it."""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import numpy as np
+
+__all__ = ["Measurement", "Controller", "check_measurement"]
+
+
+class Measurement(NamedTuple):
+    """What every controller receives each step — the same for all of them.
+
+    t      step index (plant sample times)
+    y      measured outputs, shape (ny,)
+    y_sp   setpoints, shape (ny,)
+    d      measured disturbances, shape (nd,) (empty for plants without)
+    x      measured states, shape (nx,) (all states of the plants here are sensors; for the
+           heating coil this adds T_wo, SPEC §1.3)
+    """
+
+    t: int
+    y: np.ndarray
+    y_sp: np.ndarray
+    d: np.ndarray
+    x: np.ndarray
+
+
+def check_measurement(m: Measurement, ny: int) -> None:
+    """Raise ``ValueError`` for a NaN/inf measurement or setpoint (validated at the boundary)."""
+    for name in ("y", "y_sp", "d", "x"):
+        v = getattr(m, name)
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"measurement {name}={np.asarray(v).tolist()} at t={m.t} contains NaN/inf")
+    if np.shape(m.y) != (ny,) or np.shape(m.y_sp) != (ny,):
+        raise ValueError(f"measurement y and y_sp must have shape ({ny},), got {np.shape(m.y)}, {np.shape(m.y_sp)}")
+
+
+class Controller:
+    """Base class.  Constructors only store configuration (``self.config``, a dataclass) and
+    what they derive from the case's nominal plant; ``repr`` shows the configuration.
+
+    - ``reset()`` before a closed-loop run (clears integrators, estimators, warm starts)
+    - ``act(m) -> u`` the raw action in physical units, shape (nu,); the bench clips it to the
+      bounds and counts a violation when it had to
+    - ``observe(m_next, u_applied)`` after the plant step (learners; untimed by the bench's act
+      timer — the learning cost is timed separately)
+    - ``stats()`` counters the bench records as metrics (e.g. solver failures)
+    """
+
+    name = "controller"
+    learns_online = False
+
+    def __init__(self, case: Any, config: Any) -> None:
+        self.case = case
+        self.plant = case.plant
+        self.config = config
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, m: Measurement) -> np.ndarray:
+        raise NotImplementedError
+
+    def observe(self, m_next: Measurement, u_applied: np.ndarray) -> None:
+        pass
+
+    def stats(self) -> dict[str, float]:
+        return {}
+
+    def describe(self) -> dict[str, Any]:
+        """Configuration (and derived design, e.g. tuned gains) for the run's record."""
+        cfg = dataclasses.asdict(self.config) if dataclasses.is_dataclass(self.config) else dict(self.config or {})
+        return {"controller": self.name, "case": self.case.name, "config": cfg}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.config!r})"

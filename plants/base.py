@@ -1,0 +1,261 @@
+"""The plant abstraction shared by every controller and the bench.
+
+A plant is discrete time::
+
+    x[t+1] = f(x[t], u[t], d[t], d[t+1])        y[t] = h(x[t])
+
+``f`` and ``h`` are written once, with plain arithmetic and the two helpers
+:func:`fmax` and :func:`vec`, so the same code runs on numpy arrays (simulation,
+gymnasium) and on CasADi symbols (NMPC, linearisation).  ``d_next`` (the
+disturbance reading one step later) is only needed by plants whose output has a
+direct term in a disturbance *change* (the heating coil); it defaults to ``d``,
+which is also what a controller predicting with constant disturbances uses.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Plant", "LinearModel", "fmax", "vec", "is_symbolic"]
+
+
+def is_symbolic(*values: Any) -> bool:
+    """True when any value is a CasADi symbol or matrix."""
+    return any(isinstance(v, (ca.SX, ca.MX, ca.DM)) for v in values)
+
+
+def fmax(a: Any, b: Any) -> Any:
+    """Element-wise maximum that works for floats, numpy arrays and CasADi symbols."""
+    if is_symbolic(a, b):
+        return ca.fmax(a, b)
+    return np.maximum(a, b)
+
+
+def vec(*items: Any) -> Any:
+    """Stack scalars into a column: numpy 1-D array, or CasADi column for symbols."""
+    if is_symbolic(*items):
+        return ca.vertcat(*items)
+    return np.array([float(v) for v in items]) if all(np.ndim(v) == 0 for v in items) else np.stack(items)
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """Discrete-time linearisation ``δx+ = A δx + B δu + Bd δd``, ``δy = C δx`` around
+    ``(x_op, u_op, d_op)``; ``f_op = f(x_op, u_op, d_op) - x_op`` is the residual (zero at a
+    steady state), so ``x+ ≈ x_op + f_op + A δx + B δu + Bd δd``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    x_op: np.ndarray
+    u_op: np.ndarray
+    d_op: np.ndarray
+    f_op: np.ndarray
+    dt: float
+
+
+@dataclass(frozen=True, repr=False)
+class Plant:
+    """Base class.  Subclasses set the class attributes below and implement :meth:`f` and
+    :meth:`h`.  Parameters live in ``params`` (a plain mapping); :meth:`with_params` derives a
+    changed plant without touching the original."""
+
+    params: Mapping[str, float] = field(default_factory=dict)
+
+    # --- filled in by subclasses (class attributes) ---
+    name: ClassVar[str] = "plant"
+    dt: ClassVar[float] = 1.0
+    time_unit: ClassVar[str] = "s"
+    state_names: ClassVar[tuple[str, ...]] = ()
+    state_units: ClassVar[tuple[str, ...]] = ()
+    input_names: ClassVar[tuple[str, ...]] = ()
+    input_units: ClassVar[tuple[str, ...]] = ()
+    output_names: ClassVar[tuple[str, ...]] = ()
+    output_units: ClassVar[tuple[str, ...]] = ()
+    disturbance_names: ClassVar[tuple[str, ...]] = ()
+    disturbance_units: ClassVar[tuple[str, ...]] = ()
+    default_params: ClassVar[Mapping[str, float]] = {}
+    #: parameters that :meth:`scaled_gain` multiplies
+    gain_params: ClassVar[tuple[str, ...]] = ()
+
+    def __post_init__(self) -> None:
+        merged = dict(self.default_params)
+        unknown = set(self.params) - set(merged)
+        if unknown:
+            raise ValueError(
+                f"unknown option(s) {sorted(unknown)} for plant {self.name!r}; "
+                f"allowed: {sorted(merged)}"
+            )
+        for k, v in self.params.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
+                raise ValueError(f"plant {self.name!r} option {k}={v!r} must be a finite number")
+            merged[k] = float(v)
+        object.__setattr__(self, "params", dict(merged))
+        self._validate_params()
+
+    def _validate_params(self) -> None:
+        """Subclasses check physical sense of their parameters here."""
+
+    # --- sizes and bounds ---
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nu(self) -> int:
+        return len(self.input_names)
+
+    @property
+    def ny(self) -> int:
+        return len(self.output_names)
+
+    @property
+    def nd(self) -> int:
+        return len(self.disturbance_names)
+
+    u_min: ClassVar[np.ndarray] = np.zeros(0)
+    u_max: ClassVar[np.ndarray] = np.zeros(0)
+    #: range of outputs reachable from the documented operating region (observation bounds)
+    y_min: ClassVar[np.ndarray] = np.zeros(0)
+    y_max: ClassVar[np.ndarray] = np.zeros(0)
+    #: nominal initial state and disturbance
+    x0: ClassVar[np.ndarray] = np.zeros(0)
+    d_nominal: ClassVar[np.ndarray] = np.zeros(0)
+
+    # --- the model ---
+    def f(self, x: Any, u: Any, d: Any = None, d_next: Any = None) -> Any:
+        raise NotImplementedError
+
+    def h(self, x: Any) -> Any:
+        raise NotImplementedError
+
+    @classmethod
+    def from_options(cls, **options: float) -> "Plant":
+        """Build from keyword options (what :func:`plants.make_plant` passes)."""
+        return cls(params=options)
+
+    # --- derived plants ---
+    def with_params(self, **changes: float) -> "Plant":
+        """A copy with some parameters changed (the original is untouched)."""
+        return dataclasses.replace(self, params={**self.params, **changes})
+
+    def scaled_gain(self, factor: float) -> "Plant":
+        """A copy whose steady-state gain is multiplied by ``factor`` (case 4: factor 2)."""
+        if not np.isfinite(factor) or factor <= 0:
+            raise ValueError(f"gain factor must be a positive finite number, got {factor!r}")
+        return self.with_params(**{k: self.params[k] * factor for k in self.gain_params})
+
+    # --- numeric helpers ---
+    def step(self, x: np.ndarray, u: np.ndarray, d: np.ndarray | None = None,
+             d_next: np.ndarray | None = None) -> np.ndarray:
+        """One numpy step; ``u`` must already be inside the bounds (see :meth:`check_action`)."""
+        return np.asarray(self.f(x, u, self._d(d), None if d_next is None else d_next), dtype=float).reshape(self.nx)
+
+    def output(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(self.h(x), dtype=float).reshape(self.ny)
+
+    def _d(self, d: Any) -> Any:
+        if d is None:
+            return self.d_nominal
+        return d
+
+    def check_action(self, u: Any) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Validate a controller's action.  Returns ``(u_raw, u_applied, clipped)``.
+
+        A wrong shape or a NaN/inf raises ``ValueError``; an out-of-bounds action is clipped to
+        the bounds and reported through ``clipped``, never silently."""
+        try:
+            a = np.asarray(u, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"action for {self.name!r} must be numeric, got {u!r}") from exc
+        if a.ndim == 0 and self.nu == 1:
+            a = a.reshape(1)
+        if a.shape != (self.nu,):
+            raise ValueError(
+                f"action for {self.name!r} must have shape ({self.nu},) "
+                f"[{', '.join(self.input_names)}], got shape {a.shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action for {self.name!r} must be finite, got {a.tolist()}")
+        applied = np.clip(a, self.u_min, self.u_max)
+        return a, applied, bool(np.any(applied != a))
+
+    def steady_state(self, u: np.ndarray, d: np.ndarray | None = None, *, tol: float = 1e-10,
+                     max_iter: int = 50) -> np.ndarray:
+        """Steady state ``x = f(x, u, d)`` for constant ``u`` and ``d`` by Newton's method on the
+        CasADi Jacobian (exact in one step for the plants here, which are affine in ``x``)."""
+        u = np.asarray(u, dtype=float).reshape(self.nu)
+        d = np.asarray(self._d(d), dtype=float).reshape(self.nd)
+        x = np.array(self.x0, dtype=float)
+        eye = np.eye(self.nx)
+        for _ in range(max_iter):
+            A, _, _, _, fx = self._jacobians(x, u, d)
+            r = np.array(fx, dtype=float).reshape(self.nx) - x
+            if np.max(np.abs(r)) < tol:
+                return x
+            x = x + np.linalg.solve(eye - np.array(A, dtype=float), r)
+        raise RuntimeError(f"{self.name}: no steady state after {max_iter} Newton steps for u={u}, d={d}")
+
+    # --- CasADi ---
+    def casadi_function(self) -> ca.Function:
+        """``F(x, u, d) -> x_next`` as a CasADi Function (constant disturbance over the step)."""
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u", self.nu)
+        d = ca.SX.sym("d", max(self.nd, 0))
+        return ca.Function(f"{self.name}_f", [x, u, d], [self.f(x, u, d)], ["x", "u", "d"], ["x_next"])
+
+    @functools.cached_property
+    def _jacobians(self) -> ca.Function:
+        """CasADi Function ``(x, u, d) -> (A, B, Bd, C, f)``, built once per plant object."""
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u", self.nu)
+        d = ca.SX.sym("d", self.nd)
+        fx = self.f(x, u, d)
+        hx = self.h(x)
+        return ca.Function(f"{self.name}_jacobians", [x, u, d],
+                           [ca.jacobian(fx, x), ca.jacobian(fx, u), ca.jacobian(fx, d), ca.jacobian(hx, x), fx])
+
+    def linearize(self, x_op: np.ndarray, u_op: np.ndarray, d_op: np.ndarray | None = None) -> LinearModel:
+        """Exact Jacobians of ``f`` and ``h`` from CasADi at an operating point."""
+        d_op = np.asarray(self._d(d_op), dtype=float).reshape(self.nd)
+        x_op = np.asarray(x_op, dtype=float).reshape(self.nx)
+        u_op = np.asarray(u_op, dtype=float).reshape(self.nu)
+        A, B, Bd, C, f0 = (np.array(m, dtype=float) for m in self._jacobians(x_op, u_op, d_op))
+        return LinearModel(A=A, B=B.reshape(self.nx, self.nu), Bd=Bd.reshape(self.nx, self.nd),
+                           C=C.reshape(self.ny, self.nx), x_op=x_op, u_op=u_op, d_op=d_op,
+                           f_op=f0.reshape(self.nx) - x_op, dt=self.dt)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # CasADi caches are rebuilt on demand; only the parameters define a plant
+        return {"params": dict(self.params)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        object.__setattr__(self, "params", state["params"])
+
+    def describe(self) -> dict[str, Any]:
+        """Names, units, bounds and parameters, for run configurations and docs."""
+        return {
+            "name": self.name, "dt": self.dt, "time_unit": self.time_unit,
+            "states": dict(zip(self.state_names, self.state_units)),
+            "inputs": dict(zip(self.input_names, self.input_units)),
+            "outputs": dict(zip(self.output_names, self.output_units)),
+            "disturbances": dict(zip(self.disturbance_names, self.disturbance_units)),
+            "u_min": np.asarray(self.u_min).tolist(), "u_max": np.asarray(self.u_max).tolist(),
+            "params": dict(self.params),
+        }
+
+    def __repr__(self) -> str:
+        changed = {k: v for k, v in self.params.items() if self.default_params.get(k) != v}
+        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
+
+
+def as_array(values: Sequence[float]) -> np.ndarray:
+    a = np.array(values, dtype=float)
+    a.setflags(write=False)
+    return a
