@@ -42,6 +42,10 @@ class Controller:
     """Base class.  Constructors only store configuration (``self.config``, a dataclass) and
     what they derive from the case's nominal plant; ``repr`` shows the configuration.
 
+    - ``prepare(progress=False) -> dict`` the controller's documented design procedure, run once
+      before evaluation on data that is not the evaluation scenario: PID tuning, MPC set-up,
+      DDPG training.  Returns what the bench records (e.g. ``{"tuning_s": …, "gains": …}`` or
+      ``{"train_steps": …, "train_s": …, "learning_curve": [...]}``); JSON-serialisable.
     - ``reset()`` before a closed-loop run (clears integrators, estimators, warm starts)
     - ``act(m) -> u`` the raw action in physical units, shape (nu,); the bench clips it to the
       bounds and counts a violation when it had to
@@ -57,6 +61,9 @@ class Controller:
         self.case = case
         self.plant = case.plant
         self.config = config
+
+    def prepare(self, progress: bool = False) -> dict[str, Any]:
+        return {}
 
     def reset(self) -> None:
         pass
