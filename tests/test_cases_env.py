@@ -1,0 +1,151 @@
+"""Cases (SPEC §2) and the gymnasium environments."""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import plants
+from plants import ENV_IDS, ProcessControlEnv, make_case
+
+
+def test_evaluation_scenarios_are_as_specified():
+    siso = make_case("siso")
+    assert siso.n_steps == 400 and siso.x0.tolist() == [0.0]
+    assert [s.setpoint.tolist() for s in siso.segments] == [[2.0], [6.0], [4.0], [8.0]]
+    assert siso.eps.tolist() == [0.1]
+    mimo = make_case("mimo")
+    assert mimo.n_steps == 600 and mimo.plant.time_unit == "min"
+    assert [s.setpoint.tolist() for s in mimo.segments] == [[1, 1], [3, 2.5], [2, 2]]
+    hvac = make_case("hvac")
+    assert [s.setpoint.tolist() for s in hvac.segments] == [[30.0], [35.0], [32.0]]
+    assert hvac.reward == "polar"
+    u_ss = np.array([200.0])
+    np.testing.assert_allclose(hvac.plant.step(hvac.x0, u_ss, hvac.plant.d_nominal), hvac.x0, atol=1e-9)
+    pc = make_case("plant_change")
+    assert pc.n_steps == 6000 and pc.events[0].t == 3000
+    assert pc.plant_at(2999).params["gain"] == 0.05 and pc.plant_at(3000).params["gain"] == pytest.approx(0.10)
+    assert pc.plant.params["gain"] == 0.05  # nominal plant unchanged
+
+
+@pytest.mark.parametrize("name", ["siso", "mimo", "hvac", "plant_change"])
+def test_every_evaluation_setpoint_is_reachable_at_steady_state(name):
+    case = make_case(name)
+    plant = case.plant
+    for seg in case.segments:
+        if plant.name == "distillation":
+            assert plant.is_feasible(seg.setpoint)
+        elif plant.name == "paper_machine":
+            u = seg.setpoint / case.plant_at(case.n_steps - 1).dc_gain
+            assert plant.u_min <= u <= plant.u_max
+        else:  # heating coil: bracketed by the valve range for every disturbance along the run
+            for d in case.d[seg.start:seg.stop:20]:
+                lo = plant.steady_state(plant.u_min, d)[1]
+                hi = plant.steady_state(np.array([650.0]), d)[1]
+                assert lo < seg.setpoint[0] < hi
+
+
+def test_training_sampler_draws_from_the_case_ranges():
+    rng = np.random.default_rng(0)
+    siso, mimo, hvac = make_case("siso"), make_case("mimo"), make_case("hvac")
+    sps = [siso.sample_training_episode(rng).setpoint[0] for _ in range(300)]
+    assert set(sps) <= {k * 0.5 for k in range(21)} and len(set(sps)) > 15
+    for _ in range(300):
+        ep = mimo.sample_training_episode(rng)
+        assert mimo.plant.is_feasible(ep.setpoint) and abs(ep.setpoint[0] - ep.setpoint[1]) <= 0.5
+        assert np.all(ep.setpoint >= 0) and np.all(ep.setpoint <= 5)
+    for _ in range(20):
+        ep = hvac.sample_training_episode(rng)
+        assert 30.0 <= ep.setpoint[0] <= 35.0 and ep.d.shape == (201, 3)
+        assert np.all(ep.d >= hvac.plant.d_min) and np.all(ep.d <= hvac.plant.d_max)
+    # a training episode is never the evaluation walk
+    assert not np.array_equal(hvac.sample_training_episode(rng).d[:50], hvac.d[:50])
+
+
+def test_unknown_case_and_bad_seed_raise():
+    with pytest.raises(ValueError, match=r"unknown case 'cstr'.*allowed.*'mimo'"):
+        make_case("cstr")
+    with pytest.raises(ValueError, match="seed"):
+        make_case("siso", seed=-1)
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS.values()))
+def test_check_env_passes_on_every_id(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+
+
+def test_check_env_passes_in_eval_mode_and_with_disturbances():
+    check_env(ProcessControlEnv("hvac", mode="eval", include_disturbances=True), skip_render_check=True)
+    env = ProcessControlEnv("hvac", include_disturbances=True)
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (5,)
+
+
+def test_env_rewards_eq17_and_eq18():
+    env = ProcessControlEnv("siso", c=5.0)
+    env.reset(seed=0)
+    env._x = np.array([3.0])
+    env._sp = np.full((env.max_steps, 1), 2.0)
+    # u = 16 from y = 3 -> y' = 0.6*3 + 0.8 = 2.6, |e| = 0.6
+    _, r, *_ = env.step(np.array([16.0], dtype=np.float32))
+    assert r == pytest.approx(-0.6)
+    env._x = np.array([2.0])
+    _, r, *_ = env.step(np.array([16.0], dtype=np.float32))  # y' = 2.0 -> within band -> c
+    assert r == 5.0
+    polar = ProcessControlEnv("siso", reward="polar")
+    polar.reset(seed=0)
+    polar._x = np.array([5.0])
+    polar._sp = np.full((polar.max_steps, 1), 2.0)
+    _, r, *_ = polar.step(np.array([0.0], dtype=np.float32))  # y' = 3: closer -> 0
+    assert r == 0.0
+    _, r, *_ = polar.step(np.array([100.0], dtype=np.float32))  # y' = 6.8: farther -> -1
+    assert r == -1.0
+
+
+def test_env_terminates_after_five_steps_in_band_and_truncates_at_200():
+    env = ProcessControlEnv("siso")
+    env.reset(seed=0)
+    env._x = np.array([2.0])
+    env._sp = np.full((env.max_steps, 1), 2.0)
+    flags = [env.step(np.array([16.0], dtype=np.float32))[2] for _ in range(5)]
+    assert flags == [False, False, False, False, True]
+    env.reset(seed=0)
+    n, done = 0, False
+    while not done:
+        _, _, term, trunc, _ = env.step(np.array([0.0], dtype=np.float32))
+        n += 1
+        done = term or trunc
+    assert n == 200 and trunc
+
+
+def test_env_action_validation_and_clipping_reported_in_info():
+    env = ProcessControlEnv("mimo")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([80.0, 10.0], dtype=np.float32))
+    assert info["clipped"] and info["u_applied"].tolist() == [50.0, 10.0] and info["u_raw"][0] == 80.0
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 1.0]))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.array([1.0]))
+    with pytest.raises(ValueError, match="reward='quadratic'.*allowed"):
+        ProcessControlEnv("siso", reward="quadratic")
+    with pytest.raises(ValueError, match="mode"):
+        ProcessControlEnv("siso", mode="test")
+    with pytest.raises(ValueError, match="disturbances"):
+        ProcessControlEnv("siso", include_disturbances=True)
+
+
+def test_eval_mode_applies_the_plant_change():
+    env = ProcessControlEnv("plant_change", mode="eval")
+    env.reset(seed=0)
+    y = None
+    for t in range(6000):
+        obs, _, term, trunc, _ = env.step(np.array([16.0], dtype=np.float32))
+        if t == 2998:
+            y = obs[0]
+    assert y == pytest.approx(2.0, abs=1e-6)   # before the change: 16 * 0.125
+    assert obs[0] == pytest.approx(4.0, abs=1e-6) and trunc and not term  # after: gain doubled
