@@ -1,0 +1,102 @@
+"""Regression check of a run's metrics against a committed baseline.
+
+Tolerances are per metric and per kind of controller: tight for the deterministic controllers
+(pid, lmpc, nmpc: the same code gives the same numbers up to floating-point noise across
+machines), looser for DDPG (training is seeded, but the floating-point order of BLAS kernels may
+differ across machines), none for wall times (shared, noisy machines).
+"""
+from __future__ import annotations
+
+import fnmatch
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from .profiles import DETERMINISTIC
+
+__all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "DEFAULT_BASELINE"]
+
+DEFAULT_BASELINE = Path("results/baseline/metrics.csv")
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    rel: float
+    abs: float
+
+    def ok(self, value: float, reference: float) -> bool:
+        if math.isnan(reference) or math.isnan(value):
+            return math.isnan(reference) and math.isnan(value)
+        if math.isinf(reference) or math.isinf(value):
+            return value == reference
+        return abs(value - reference) <= self.abs + self.rel * abs(reference)
+
+
+#: metrics never checked: wall-clock times
+UNCHECKED = ("act_us_*", "learn_us_*", "*_s", "updates_per_s*")
+#: (pattern, deterministic tolerance, DDPG tolerance); first match wins
+TOLERANCES: list[tuple[str, Tolerance, Tolerance]] = [
+    ("bound_violations", Tolerance(0.0, 0.0), Tolerance(0.5, 20.0)),
+    ("solve_failures", Tolerance(0.0, 0.0), Tolerance(0.0, 0.0)),
+    ("unsettled_steps", Tolerance(0.0, 0.0), Tolerance(0.0, 4.0)),
+    ("t_learn", Tolerance(0.0, 1.0), Tolerance(0.5, 200.0)),
+    ("t_recover", Tolerance(0.0, 1.0), Tolerance(0.5, 200.0)),
+    ("settling_time", Tolerance(1e-6, 1.0), Tolerance(0.5, 20.0)),
+    ("train_steps", Tolerance(0.0, 0.0), Tolerance(0.0, 0.0)),
+    ("*", Tolerance(1e-5, 1e-8), Tolerance(0.5, 0.05)),
+]
+
+
+def tolerance_for(controller: str, metric: str) -> Tolerance | None:
+    """The tolerance of ``metric`` for ``controller``; None for metrics that are not checked."""
+    if any(fnmatch.fnmatch(metric, p) for p in UNCHECKED):
+        return None
+    det = controller in DETERMINISTIC
+    for pattern, t_det, t_ddpg in TOLERANCES:
+        if fnmatch.fnmatch(metric, pattern):
+            return t_det if det else t_ddpg
+    return None  # pragma: no cover (the "*" row matches everything)
+
+
+@dataclass(frozen=True)
+class Failure:
+    case: str
+    controller: str
+    seed: int
+    metric: str
+    value: float | None
+    reference: float | None
+    why: str
+
+    def __str__(self) -> str:
+        return (f"{self.case}/{self.controller}/seed{self.seed} {self.metric}: "
+                f"{self.why} (run {self.value!r}, baseline {self.reference!r})")
+
+
+def compare(run: pd.DataFrame, baseline: pd.DataFrame) -> list[Failure]:
+    """Every checked metric of the baseline must be present in the run and within tolerance;
+    cells absent from the run are reported once each."""
+    key = ["case", "controller", "seed", "metric"]
+    merged = baseline.merge(run, on=key, how="left", suffixes=("_base", "_run"))
+    run_cells = set(map(tuple, run[["case", "controller", "seed"]].drop_duplicates().values.tolist()))
+    failures: list[Failure] = []
+    missing_cells: set[tuple] = set()
+    for r in merged.itertuples(index=False):
+        cell = (r.case, r.controller, int(r.seed))
+        tol = tolerance_for(r.controller, r.metric)
+        if tol is None:
+            continue
+        if cell not in run_cells:
+            if cell not in missing_cells:
+                missing_cells.add(cell)
+                failures.append(Failure(*cell, "*", None, None, "cell missing from the run"))
+            continue
+        if pd.isna(r.value_run) and not pd.isna(r.value_base):
+            failures.append(Failure(*cell, r.metric, None, float(r.value_base), "metric missing or NaN in the run"))
+            continue
+        if not tol.ok(float(r.value_run), float(r.value_base)):
+            failures.append(Failure(*cell, r.metric, float(r.value_run), float(r.value_base),
+                                    f"outside tolerance ±({tol.abs:g} + {tol.rel:g}·|baseline|)"))
+    return failures

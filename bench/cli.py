@@ -1,0 +1,188 @@
+"""Command line: ``python -m bench {run,perf,check,report,paper}`` (SPEC §6).
+
+Exit status: 0 success, 1 a check failed (or cells failed), 2 bad usage (one-line message)."""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import tempfile
+from pathlib import Path
+
+from .profiles import CASE_NAMES, CONTROLLER_NAMES, PROFILES
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """Bad usage: printed as one line, exit 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse prints usage + message and exits 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = Parser(prog="python -m bench", description="DDPG vs MPC vs PID process-control benchmark.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+
+    r = sub.add_parser("run", help="run cells (case × controller × seed) into a run folder",
+                       description="Run the benchmark, or part of it, into a run folder; resumes: finished "
+                                   "cells in --out are skipped. Writes metrics.csv, summary.md, figures/.")
+    r.add_argument("--all", action="store_true", help="every controller on every case")
+    r.add_argument("--case", action="append", choices=CASE_NAMES, metavar="CASE",
+                   help=f"case to run (repeatable): {', '.join(CASE_NAMES)}")
+    r.add_argument("--controller", action="append", choices=CONTROLLER_NAMES, metavar="CTRL",
+                   help=f"controller to run (repeatable): {', '.join(CONTROLLER_NAMES)}")
+    r.add_argument("--profile", default="standard", choices=sorted(PROFILES), help="budget profile (default standard)")
+    r.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default: the profile's)")
+    r.add_argument("--out", default=None, help="run folder (default results/<profile>)")
+    r.add_argument("--jobs", type=int, default=None, help="worker processes (default: the cores available)")
+    r.add_argument("--no-report", action="store_true", help="skip summary.md and figures")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    pf = sub.add_parser("perf", help="action time of every controller and DDPG update throughput",
+                        description="Time act() of every controller on every case (as in the runner, one at a "
+                                    "time) and DDPG training updates/s; prints figures and writes perf.csv.")
+    pf.add_argument("--out", default="results/perf", help="folder for perf.csv (default results/perf)")
+    pf.add_argument("--case", action="append", choices=CASE_NAMES, metavar="CASE")
+    pf.add_argument("--controller", action="append", choices=CONTROLLER_NAMES, metavar="CTRL")
+    pf.add_argument("--ddpg-seconds", type=float, default=3.0, help="duration of the DDPG update benchmark")
+
+    c = sub.add_parser("check", help="compare a run's metrics with the committed baseline",
+                       description="Compare a run folder's metrics.csv with a baseline; exit 1 naming every "
+                                   "metric outside its tolerance. Without RUN_DIR, runs the quick profile first.")
+    c.add_argument("run_dir", nargs="?", default=None, help="run folder (default: run the quick profile now)")
+    c.add_argument("--baseline", default=None, help="baseline metrics.csv (default results/baseline/metrics.csv)")
+    c.add_argument("--jobs", type=int, default=None)
+
+    rp = sub.add_parser("report", help="(re)write summary.md and figures of a run folder")
+    rp.add_argument("run_dir")
+    pp = sub.add_parser("paper", help="write the paper reproduction report from a run folder")
+    pp.add_argument("run_dir")
+    pp.add_argument("--out", default="paper", help="output folder (default paper/)")
+    return p
+
+
+def _run_folder(path: str) -> Path:
+    from .experiment import is_run_folder
+    p = Path(path)
+    if not is_run_folder(p):
+        raise UsageError(f"{path} is not a run folder (expected config.json and cells/)")
+    return p
+
+
+def cmd_run(a: argparse.Namespace) -> int:
+    from .experiment import RunFolderError, run_benchmark
+    if not a.all and not a.case and not a.controller:
+        raise UsageError("say what to run: --all, or --case/--controller (repeatable)")
+    if a.jobs is not None and a.jobs < 1:
+        raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
+    if a.seeds is not None and a.seeds < 1:
+        raise UsageError(f"--seeds must be ≥ 1, got {a.seeds}")
+    out = a.out or os.path.join("results", a.profile)
+    try:
+        res = run_benchmark(a.profile, out, cases=None if a.all else a.case, controllers=None if a.all else a.controller,
+                            seeds=a.seeds, jobs=a.jobs, progress=not a.quiet)
+    except RunFolderError as exc:
+        raise UsageError(str(exc)) from None
+    if not a.no_report:
+        _report(Path(out))
+    print(f"{out}: ran {res['ran']} cells, skipped {res['skipped']} finished, {len(res['failed'])} failed, "
+          f"{res['wall_s']:.1f} s")
+    if res["failed"]:
+        print("failed cells: " + ", ".join(res["failed"]) + f" (tracebacks in {out}/errors/)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _report(run_dir: Path) -> None:
+    from .figures import write_figures
+    from .report import write_summary
+    write_figures(run_dir)
+    write_summary(run_dir)
+
+
+def cmd_report(a: argparse.Namespace) -> int:
+    run_dir = _run_folder(a.run_dir)
+    _report(run_dir)
+    print(f"wrote {run_dir / 'summary.md'} and {run_dir / 'figures'}/")
+    return 0
+
+
+def cmd_perf(a: argparse.Namespace) -> int:
+    from .perf import run_perf
+    try:
+        Path(a.out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {a.out} is not writable: {exc}") from None
+    run_perf(a.out, cases=a.case, controllers=a.controller, ddpg_seconds=a.ddpg_seconds)
+    return 0
+
+
+def cmd_check(a: argparse.Namespace) -> int:
+    import pandas as pd
+    from .check import DEFAULT_BASELINE, compare
+    baseline = Path(a.baseline) if a.baseline else DEFAULT_BASELINE
+    if not baseline.is_file():
+        raise UsageError(f"baseline {baseline} not found")
+    if a.run_dir is None:
+        from .experiment import run_benchmark
+        run_dir = Path(tempfile.mkdtemp(prefix="bench-check-"))
+        res = run_benchmark("quick", run_dir, jobs=a.jobs, progress=False)
+        if res["failed"]:
+            print(f"check: cells failed: {', '.join(res['failed'])}", file=sys.stderr)
+            return 1
+    else:
+        run_dir = _run_folder(a.run_dir)
+    try:
+        base = pd.read_csv(baseline)
+        run = pd.read_csv(run_dir / "metrics.csv")
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"cannot read metrics: {exc}") from None
+    missing = {"case", "controller", "seed", "metric", "value"} - set(base.columns)
+    if missing:
+        raise UsageError(f"baseline {baseline} lacks columns {sorted(missing)}")
+    failures = compare(run, base)
+    n = len(base)
+    if failures:
+        print(f"check FAILED: {len(failures)} of {n} baseline metrics of {run_dir} outside tolerance:")
+        for f in failures:
+            print(f"  {f}")
+        return 1
+    print(f"check passed: {run_dir} matches {baseline} ({n} metrics; wall times not checked)")
+    return 0
+
+
+def cmd_paper(a: argparse.Namespace) -> int:
+    from .paper import write_paper_report
+    run_dir = _run_folder(a.run_dir)
+    path = write_paper_report(run_dir, Path(a.out))
+    print(f"wrote {path}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "perf": cmd_perf, "check": cmd_check, "report": cmd_report, "paper": cmd_paper}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except UsageError as exc:
+        print(f"python -m bench {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted; finished cells are kept — rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+def _sigterm(signum, frame):  # pragma: no cover - turn SIGTERM into the SIGINT path
+    raise KeyboardInterrupt
+
+
+if __name__ == "__main__":  # pragma: no cover
+    signal.signal(signal.SIGTERM, _sigterm)
+    sys.exit(main())

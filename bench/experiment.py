@@ -1,0 +1,262 @@
+"""Running the benchmark: cells (case, controller, seed), in parallel, resumable.
+
+A run folder (SPEC §6)::
+
+    RUN/
+      config.json           profile, cells, versions
+      cells/<id>.json       one finished cell: metrics and the controller's prepare() record
+      trajectories/<id>.npz closed-loop trajectory of the evaluation scenario
+      metrics.csv           tidy table: case, controller, seed, metric, value
+      summary.md, figures/  made by bench.report
+
+A cell is finished when its ``cells/<id>.json`` exists; it is written last and atomically, so a
+run interrupted at any point resumes by skipping finished cells.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from .io import atomic_write_json, atomic_write_text, read_json, to_jsonable
+from .profiles import CASE_NAMES, Profile, controller_entry, controllers_for_case, get_profile
+
+__all__ = ["Cell", "plan_cells", "run_cell", "run_benchmark", "collect_metrics", "RunFolderError",
+           "METRIC_COLUMNS"]
+
+METRIC_COLUMNS = ["case", "controller", "seed", "metric", "value"]
+
+
+class RunFolderError(ValueError):
+    """The folder is not a run folder, or one made with another profile."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    case: str
+    controller: str
+    seed: int
+
+    @property
+    def id(self) -> str:
+        return f"{self.case}__{self.controller}__seed{self.seed}"
+
+
+def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers: Iterable[str] | None = None,
+               seeds: int | None = None) -> list[Cell]:
+    cases = list(CASE_NAMES if not cases else cases)
+    for c in cases:
+        if c not in CASE_NAMES:
+            raise ValueError(f"unknown case {c!r}; allowed: {list(CASE_NAMES)}")
+    wanted = None if not controllers else list(controllers)
+    if wanted:
+        for c in wanted:
+            controller_entry(c)  # validates the name
+    n = profile.seeds if seeds is None else seeds
+    if n < 1:
+        raise ValueError(f"--seeds must be ≥ 1, got {n}")
+    cells = []
+    for case in cases:
+        for ctrl in controllers_for_case(case):
+            if wanted is not None and ctrl not in wanted:
+                continue
+            cells.extend(Cell(case, ctrl, s) for s in range(n))
+    if not cells:
+        raise ValueError("no cells to run for that selection (ddpg_pretrained runs only on plant_change)")
+    return cells
+
+
+def build_controller(cell: Cell, profile: Profile) -> Any:
+    import plants
+    from controllers import make_controller
+    case = plants.make_case(cell.case, seed=cell.seed)
+    reg, _ = controller_entry(cell.controller)
+    return case, make_controller(reg, case, **profile.controller_config(cell.controller, cell.seed))
+
+
+def run_cell(cell: Cell, profile_name: str, out: str) -> dict[str, Any]:
+    """Prepare (tune/train) and evaluate one cell; write its trajectory and record."""
+    _single_thread()
+    from .metrics import compute_metrics
+    from .runner import run_closed_loop
+    profile = get_profile(profile_name)
+    t0 = time.perf_counter()
+    case, ctrl = build_controller(cell, profile)
+    prep = ctrl.prepare(progress=False) or {}
+    prep_s = time.perf_counter() - t0
+    traj = run_closed_loop(case, ctrl, seed=cell.seed, name=cell.controller)
+    metrics = compute_metrics(traj)
+    metrics["prepare_s"] = prep_s
+    for k, v in prep.items():  # numeric design/training figures become metrics too
+        if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+            metrics[k] = float(v)
+    tdir = Path(out) / "trajectories"
+    tdir.mkdir(parents=True, exist_ok=True)
+    traj.save(str(tdir / f"{cell.id}.npz"))
+    record = {"cell": cell.__dict__, "metrics": metrics, "prepare": prep, "describe": _describe(ctrl),
+              "wall_s": time.perf_counter() - t0}
+    atomic_write_json(Path(out) / "cells" / f"{cell.id}.json", record)
+    return record
+
+
+def _describe(ctrl: Any) -> Any:
+    try:
+        return to_jsonable(ctrl.describe())
+    except Exception as exc:  # describing must never lose a finished result
+        return {"error": repr(exc)}
+
+
+def _single_thread() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if "torch" in sys.modules:
+        import torch
+        torch.set_num_threads(1)
+
+
+def _worker(cell: Cell, profile_name: str, out: str) -> tuple[Cell, dict[str, Any] | None, str | None]:
+    try:
+        return cell, run_cell(cell, profile_name, out), None
+    except Exception:
+        return cell, None, traceback.format_exc()
+
+
+def finished_cells(out: str | Path) -> set[str]:
+    d = Path(out) / "cells"
+    return {p.stem for p in d.glob("*.json")} if d.is_dir() else set()
+
+
+def _check_folder(out: Path, profile: Profile) -> None:
+    cfg_path = out / "config.json"
+    if out.exists() and not out.is_dir():
+        raise RunFolderError(f"--out {out} exists and is not a folder")
+    if cfg_path.exists():
+        try:
+            cfg = read_json(cfg_path)
+        except (OSError, json.JSONDecodeError) as exc:
+            raise RunFolderError(f"{cfg_path} is not a readable run configuration: {exc}") from exc
+        if cfg.get("profile") != profile.name:
+            raise RunFolderError(
+                f"{out} holds a run of profile {cfg.get('profile')!r}; use another --out for profile {profile.name!r}")
+    elif out.is_dir() and any(out.iterdir()):
+        raise RunFolderError(f"--out {out} is a non-empty folder that is not a run folder (no config.json)")
+
+
+def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | None = None,
+                  controllers: Iterable[str] | None = None, seeds: int | None = None, jobs: int | None = None,
+                  progress: bool = True) -> dict[str, Any]:
+    """Run (or resume) the selected cells into ``out``; then write metrics.csv.  Returns a summary
+    ``{"ran": n, "skipped": n, "failed": [...], "wall_s": s}``."""
+    profile = get_profile(profile_name)
+    cells = plan_cells(profile, cases, controllers, seeds)
+    out = Path(out)
+    _check_folder(out, profile)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        probe = out / ".write_probe"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise RunFolderError(f"--out {out} is not writable: {exc}") from exc
+    cfg_path = out / "config.json"
+    cfg = read_json(cfg_path) if cfg_path.exists() else {"profile": profile.name, "cells": []}
+    known = {tuple(c) for c in cfg.get("cells", [])}
+    cfg["cells"] = sorted(known | {(c.case, c.controller, c.seed) for c in cells})
+    cfg.update(profile=profile.name, profile_description=profile.description, ddpg_profile=profile.ddpg_profile,
+               controller_config=profile.config, python=sys.version.split()[0], platform=platform.platform(),
+               versions=_versions())
+    atomic_write_json(cfg_path, cfg)
+
+    done = finished_cells(out)
+    todo = [c for c in cells if c.id not in done]
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
+    t0 = time.perf_counter()
+    failed: list[tuple[str, str]] = []
+    bar = _progress(len(cells), len(cells) - len(todo), progress)
+    # long cells first (DDPG trains), so the pool does not end on one straggler
+    todo.sort(key=lambda c: (not c.controller.startswith("ddpg"), c.case != "plant_change"))
+    try:
+        if jobs == 1:
+            for cell in todo:
+                _, _, err = _worker(cell, profile.name, str(out))
+                _tick(bar, cell, err, failed)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                pending = {pool.submit(_worker, c, profile.name, str(out)) for c in todo}
+                try:
+                    while pending:
+                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                        for fut in finished:
+                            cell, _, err = fut.result()
+                            _tick(bar, cell, err, failed)
+                except BaseException:
+                    for fut in pending:
+                        fut.cancel()
+                    raise
+    finally:
+        if bar is not None:
+            bar.close()
+        collect_metrics(out)
+    for cid, err in failed:
+        atomic_write_text(out / "errors" / f"{cid}.txt", err)
+    return {"ran": len(todo) - len(failed), "skipped": len(cells) - len(todo), "failed": [c for c, _ in failed],
+            "wall_s": time.perf_counter() - t0}
+
+
+def _progress(total: int, initial: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, desc="cells", unit="cell", file=sys.stderr, dynamic_ncols=True)
+
+
+def _tick(bar: Any, cell: Cell, err: str | None, failed: list) -> None:
+    if err is not None:
+        failed.append((cell.id, err))
+        print(f"\n{cell.id} failed:\n{err}", file=sys.stderr)
+    if bar is not None:
+        bar.set_postfix_str(cell.id)
+        bar.update(1)
+
+
+def _versions() -> dict[str, str]:
+    from importlib import metadata
+    out = {}
+    for pkg in ("numpy", "scipy", "casadi", "osqp", "control", "torch", "gymnasium", "pandas"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "missing"
+    return out
+
+
+def collect_metrics(out: str | Path) -> pd.DataFrame:
+    """Gather every finished cell into the tidy ``metrics.csv`` (written atomically)."""
+    out = Path(out)
+    rows = []
+    for p in sorted((out / "cells").glob("*.json")):
+        rec = read_json(p)
+        c = rec["cell"]
+        for metric, value in sorted(rec["metrics"].items()):
+            rows.append((c["case"], c["controller"], int(c["seed"]), metric, float(value)))
+    df = pd.DataFrame(rows, columns=METRIC_COLUMNS)
+    atomic_write_text(out / "metrics.csv", df.to_csv(index=False, float_format="%.10g"))
+    return df
+
+
+def load_records(out: str | Path) -> list[dict[str, Any]]:
+    return [read_json(p) for p in sorted((Path(out) / "cells").glob("*.json"))]
+
+
+def is_run_folder(path: str | Path) -> bool:
+    p = Path(path)
+    return p.is_dir() and (p / "config.json").is_file() and (p / "cells").is_dir()

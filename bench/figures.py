@@ -1,0 +1,191 @@
+"""Figures of a run folder (matplotlib, PNG): responses per case (paper Figs. 7–8, 10–12), DDPG
+learning curves (Fig. 6), the plant-change run (Figs. 13–14), action time per controller (log
+axis) and IAE bars with intervals."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .experiment import load_records  # noqa: E402
+from .profiles import CASE_NAMES, CONTROLLER_NAMES  # noqa: E402
+from .runner import Trajectory  # noqa: E402
+from .stats import summarise  # noqa: E402
+
+__all__ = ["write_figures"]
+
+COLORS = {"pid": "tab:blue", "lmpc": "tab:green", "nmpc": "tab:purple", "ddpg": "tab:red",
+          "ddpg_pretrained": "tab:orange"}
+
+
+def _save(fig: Any, out: Path) -> None:
+    """Write a PNG atomically (temporary file, then rename)."""
+    import os
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, out)
+
+
+def _load_trajs(run_dir: Path, case: str, seed: int = 0) -> dict[str, Trajectory]:
+    out = {}
+    for ctrl in CONTROLLER_NAMES:
+        p = run_dir / "trajectories" / f"{case}__{ctrl}__seed{seed}.npz"
+        if p.exists():
+            out[ctrl] = Trajectory.load(str(p))
+    return out
+
+
+def _labels(case: str) -> tuple[list[str], list[str], str]:
+    from plants import make_case
+    c = make_case(case)
+    p = c.plant
+    ys = [f"{n} [{u}]" for n, u in zip(p.output_names, p.output_units)]
+    us = [f"{n} [{u}]" for n, u in zip(p.input_names, p.input_units)]
+    return ys, us, p.time_unit
+
+
+def response_figure(run_dir: Path, case: str, out: Path, window: tuple[int, int] | None = None) -> Path | None:
+    trajs = _load_trajs(run_dir, case)
+    if not trajs:
+        return None
+    ylab, ulab, tu = _labels(case)
+    any_t = next(iter(trajs.values()))
+    ny, nu = any_t.y.shape[1], any_t.u.shape[1]
+    fig, axes = plt.subplots(ny + nu, 1, figsize=(9, 2.3 * (ny + nu) + 0.6), sharex=True)
+    axes = np.atleast_1d(axes)
+    sl = slice(*window) if window else slice(None)
+    for ctrl, tr in trajs.items():
+        t = tr.t[sl]
+        for j in range(ny):
+            axes[j].plot(t, tr.y[sl, j], color=COLORS.get(ctrl), lw=1.2, label=ctrl)
+        for j in range(nu):
+            axes[ny + j].step(t, tr.u[sl, j], where="post", color=COLORS.get(ctrl), lw=1.0, label=ctrl)
+    t = any_t.t[sl]
+    for j in range(ny):
+        axes[j].plot(t, any_t.y_sp[sl, j], "k--", lw=1.0, label="setpoint")
+        axes[j].fill_between(t, any_t.y_sp[sl, j] - any_t.eps[j], any_t.y_sp[sl, j] + any_t.eps[j],
+                             color="k", alpha=0.08, lw=0)
+        axes[j].set_ylabel(ylab[j])
+    for j in range(nu):
+        ax = axes[ny + j]
+        ax.axhline(any_t.u_min[j], color="grey", ls=":", lw=1)
+        ax.axhline(any_t.u_max[j], color="grey", ls=":", lw=1)
+        ax.set_ylabel(ulab[j])
+    for ev in any_t.events:
+        for ax in axes:
+            ax.axvline(ev * any_t.dt, color="grey", ls="-.", lw=1)
+    axes[0].legend(loc="best", fontsize=8, ncol=3)
+    axes[-1].set_xlabel(f"time [{tu}]")
+    fig.suptitle(f"{case}: outputs and inputs (seed 0; dotted lines are the input bounds)")
+    fig.tight_layout()
+    _save(fig, out)
+    return out
+
+
+def _curve(rec: dict[str, Any]) -> np.ndarray | None:
+    curve = (rec.get("prepare") or {}).get("learning_curve") or []
+    vals = [e.get("return") if isinstance(e, dict) else e for e in curve]
+    vals = [v for v in vals if v is not None]
+    return np.asarray(vals, dtype=float) if vals else None
+
+
+def learning_curves_figure(run_dir: Path, out: Path) -> Path | None:
+    recs = [r for r in load_records(run_dir) if r["cell"]["controller"] == "ddpg"]
+    by_case: dict[str, list[np.ndarray]] = {}
+    for r in recs:
+        c = _curve(r)
+        if c is not None and c.size:
+            by_case.setdefault(r["cell"]["case"], []).append(c)
+    if not by_case:
+        return None
+    cases = [c for c in CASE_NAMES if c in by_case]
+    fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.4), squeeze=False)
+    for ax, case in zip(axes[0], cases):
+        curves = by_case[case]
+        n = min(len(c) for c in curves)
+        A = np.stack([c[:n] for c in curves])
+        k = max(1, n // 50)
+        if k > 1:  # moving average for readability
+            A = np.stack([np.convolve(a, np.ones(k) / k, mode="valid") for a in A])
+        x = np.arange(A.shape[1]) + k
+        ax.plot(x, A.mean(axis=0), color=COLORS["ddpg"], label=f"mean of {len(curves)} seeds")
+        if len(curves) > 1:
+            ax.fill_between(x, A.min(axis=0), A.max(axis=0), color=COLORS["ddpg"], alpha=0.2, label="min–max")
+        ax.set_title(case)
+        ax.set_xlabel("episode")
+        ax.set_ylabel("episode return" + (f" (moving avg {k})" if k > 1 else ""))
+        ax.legend(fontsize=8)
+    fig.suptitle("DDPG learning curves (paper Fig. 6)")
+    fig.tight_layout()
+    _save(fig, out)
+    return out
+
+
+def act_time_figure(df: pd.DataFrame, out: Path) -> Path | None:
+    sub = df[df.metric == "act_us_median"]
+    if sub.empty:
+        return None
+    cases = [c for c in CASE_NAMES if c in set(sub.case)]
+    ctrls = [c for c in CONTROLLER_NAMES if c in set(sub.controller)]
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    w = 0.8 / max(1, len(ctrls))
+    for i, ctrl in enumerate(ctrls):
+        vals = [sub[(sub.case == c) & (sub.controller == ctrl)].value.median() for c in cases]
+        ax.bar(np.arange(len(cases)) + i * w, vals, w, label=ctrl, color=COLORS.get(ctrl))
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(len(cases)) + w * (len(ctrls) - 1) / 2, cases)
+    ax.set_ylabel("median action time [µs] (log)")
+    ax.legend(fontsize=8, ncol=len(ctrls))
+    ax.set_title("Compute time per action")
+    fig.tight_layout()
+    _save(fig, out)
+    return out
+
+
+def iae_bars_figure(df: pd.DataFrame, out: Path) -> Path | None:
+    sub = df[df.metric == "iae_norm"]
+    if sub.empty:
+        return None
+    cases = [c for c in CASE_NAMES if c in set(sub.case)]
+    fig, axes = plt.subplots(1, len(cases), figsize=(3.4 * len(cases), 3.4), squeeze=False)
+    for ax, case in zip(axes[0], cases):
+        cs = sub[sub.case == case]
+        ctrls = [c for c in CONTROLLER_NAMES if c in set(cs.controller)]
+        means, lo, hi = [], [], []
+        for ctrl in ctrls:
+            s = summarise(cs[cs.controller == ctrl].value.to_numpy())
+            means.append(s["mean"])
+            lo.append(s["mean"] - s["ci_low"])
+            hi.append(s["ci_high"] - s["mean"])
+        ax.bar(range(len(ctrls)), means, yerr=[lo, hi], capsize=3, color=[COLORS.get(c) for c in ctrls])
+        ax.set_xticks(range(len(ctrls)), ctrls, rotation=30, fontsize=8)
+        ax.set_title(case)
+        ax.set_ylabel("IAE / Σ|step|")
+        if np.nanmax(means) / max(np.nanmin(means), 1e-12) > 30:
+            ax.set_yscale("log")
+    fig.suptitle("Normalised IAE, mean and 95 % bootstrap CI over seeds")
+    fig.tight_layout()
+    _save(fig, out)
+    return out
+
+
+def write_figures(run_dir: str | Path) -> list[Path]:
+    run_dir = Path(run_dir)
+    fdir = run_dir / "figures"
+    fdir.mkdir(parents=True, exist_ok=True)
+    df = pd.read_csv(run_dir / "metrics.csv")
+    made = []
+    for case in CASE_NAMES:
+        made.append(response_figure(run_dir, case, fdir / f"{case}_response.png"))
+    made.append(response_figure(run_dir, "plant_change", fdir / "plant_change_zoom.png", window=(2900, 4600)))
+    made.append(learning_curves_figure(run_dir, fdir / "ddpg_learning_curves.png"))
+    made.append(act_time_figure(df, fdir / "act_time.png"))
+    made.append(iae_bars_figure(df, fdir / "iae_norm.png"))
+    return [p for p in made if p is not None]

@@ -1,0 +1,149 @@
+"""``summary.md`` of a run folder: per-case tables with mean and 95 % bootstrap CI over seeds
+(and the IQM for DDPG), the plant-change table and the compute-cost table."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .experiment import load_records
+from .io import atomic_write_text, read_json
+from .profiles import CASE_NAMES, CONTROLLER_NAMES
+from .stats import summarise
+
+__all__ = ["write_summary", "summary_tables", "fmt", "stat_table"]
+
+#: columns of the per-case table (metric, header, decimals)
+CASE_METRICS = [
+    ("iae_norm", "IAE/Σ|step|", 3), ("iae", "IAE", 2), ("offset", "offset", 4), ("offset_over_eps", "offset/ε", 2),
+    ("settling_time", "settling", 1), ("overshoot", "overshoot %", 1), ("input_tv", "input TV", 1),
+    ("bound_violations", "bound viol.", 0), ("act_us_median", "act µs (median)", 1),
+]
+PLANT_CHANGE_METRICS = [
+    ("t_learn", "t_learn", 0), ("t_recover", "t_recover", 0), ("iae_before", "IAE before", 1),
+    ("iae_after", "IAE after", 1), ("offset", "offset", 4),
+]
+COST_METRICS = [
+    ("act_us_median", "act µs median", 1), ("act_us_p95", "act µs p95", 1), ("prepare_s", "design/training s", 1),
+    ("train_steps", "DDPG train steps", 0), ("train_s", "DDPG train s", 1), ("tuning_s", "PID tuning s", 2),
+    ("solve_failures", "MPC solve failures", 0), ("learn_us_median", "online learn µs", 0),
+]
+#: what the paper reported (case 4), for the plant-change table
+PAPER_CASE4 = {"t_learn": 2700.0, "t_recover": 1500.0}
+
+
+def fmt(x: float, decimals: int = 3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    if isinstance(x, float) and math.isinf(x):
+        return "∞"
+    if abs(x) >= 1e5 or (abs(x) < 10 ** -decimals and x != 0):
+        return f"{x:.3g}"
+    return f"{x:.{decimals}f}"
+
+
+def _cell_text(s: dict[str, float], decimals: int, show_iqm: bool) -> str:
+    if s["n_finite"] == 0:
+        return "—"
+    txt = fmt(s["mean"], decimals)
+    if s["n_finite"] > 1 and s["ci_high"] > s["ci_low"]:
+        txt += f" [{fmt(s['ci_low'], decimals)}, {fmt(s['ci_high'], decimals)}]"
+    if show_iqm and s["n_finite"] > 1:
+        txt += f"; IQM {fmt(s['iqm'], decimals)}"
+    if s["n_finite"] < s["n"]:
+        txt += f" ({int(s['n'] - s['n_finite'])}/{int(s['n'])} n/a)"
+    return txt
+
+
+def stat_table(df: pd.DataFrame, case: str, metrics: list[tuple[str, str, int]], controllers: list[str]) -> str:
+    sub = df[df.case == case]
+    cols = [m for m in metrics if m[0] in set(sub.metric)]
+    if sub.empty or not cols:
+        return "_no results_\n"
+    head = "| controller | " + " | ".join(h for _, h, _ in cols) + " |\n"
+    head += "|---|" + "---|" * len(cols) + "\n"
+    rows = []
+    for ctrl in controllers:
+        cs = sub[sub.controller == ctrl]
+        if cs.empty:
+            continue
+        cells = []
+        for metric, _, dec in cols:
+            vals = cs[cs.metric == metric].value.to_numpy()
+            cells.append(_cell_text(summarise(vals), dec, ctrl.startswith("ddpg")) if vals.size else "—")
+        n = cs.seed.nunique()
+        rows.append(f"| {ctrl} (n={n}) | " + " | ".join(cells) + " |")
+    return head + "\n".join(rows) + "\n"
+
+
+def summary_tables(df: pd.DataFrame) -> dict[str, str]:
+    controllers = [c for c in CONTROLLER_NAMES if c in set(df.controller)]
+    out = {}
+    for case in CASE_NAMES:
+        if case in set(df.case):
+            out[case] = stat_table(df, case, CASE_METRICS, controllers)
+    if "plant_change" in set(df.case):
+        out["plant_change_adaptation"] = stat_table(df, "plant_change", PLANT_CHANGE_METRICS, controllers)
+    cost_rows = []
+    for case in CASE_NAMES:
+        if case in set(df.case):
+            cost_rows.append(f"**{case}**\n\n" + stat_table(df, case, COST_METRICS, controllers))
+    out["cost"] = "\n".join(cost_rows)
+    return out
+
+
+def write_summary(run_dir: str | Path) -> Path:
+    run_dir = Path(run_dir)
+    df = pd.read_csv(run_dir / "metrics.csv")
+    cfg = read_json(run_dir / "config.json")
+    tables = summary_tables(df)
+    lines = [f"# Benchmark summary — profile `{cfg.get('profile')}`", "",
+             f"{cfg.get('profile_description', '')}", "",
+             "Each entry: mean over seeds [95 % bootstrap CI] (DDPG: ; IQM over seeds). Units: plant time "
+             "units (s; min for the distillation column). `offset` is the worst segment's mean |e| over its "
+             "last 20 %; `offset/ε` ≤ 1 means every setpoint is held within the tracking band. "
+             "`—` means not applicable or never reached.", ""]
+    from plants import make_case
+    for case in CASE_NAMES:
+        if case in tables:
+            c = make_case(case)
+            lines += [f"## {case}", "", f"{c.description}; ε = {c.eps.tolist()}.", "", tables[case]]
+            fig = Path("figures") / f"{case}_response.png"
+            if (run_dir / fig).exists():
+                lines += [f"![{case}]({fig.as_posix()})", ""]
+    if "plant_change_adaptation" in tables:
+        lines += ["## Plant change (paper case 4)", "",
+                  f"`t_learn`: first time the output stays within ε for K = 50 steps (s, from t = 0); "
+                  f"`t_recover`: the same after the gain doubles at t = 3000 s, counted from the change. "
+                  f"The paper reported ≈ {PAPER_CASE4['t_learn']:.0f} s and ≈ {PAPER_CASE4['t_recover']:.0f} s.",
+                  "", tables["plant_change_adaptation"]]
+    lines += ["## Compute cost", "", "Action time is measured the same way for every controller "
+              "(`perf_counter_ns` around `act`, first 5 calls excluded) during the run, with other cells "
+              "running in parallel; `python -m bench perf` measures it alone.", "", tables["cost"]]
+    errs = sorted((run_dir / "errors").glob("*.txt")) if (run_dir / "errors").is_dir() else []
+    if errs:
+        lines += ["## Failed cells", ""] + [f"- `{p.stem}` (see errors/{p.name})" for p in errs] + [""]
+    lines += _training_notes(run_dir)
+    path = run_dir / "summary.md"
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def _training_notes(run_dir: Path) -> list[str]:
+    recs = [r for r in load_records(run_dir) if r["cell"]["controller"].startswith("ddpg")]
+    if not recs:
+        return []
+    out = ["## DDPG training", "", "| cell | train steps | train s | episodes | final return (mean of last 10) |",
+           "|---|---|---|---|---|"]
+    for r in recs:
+        p: dict[str, Any] = r.get("prepare", {})
+        curve = p.get("learning_curve") or []
+        rets = [e.get("return") for e in curve if isinstance(e, dict) and e.get("return") is not None]
+        last = fmt(float(np.mean(rets[-10:])), 2) if rets else "—"
+        c = r["cell"]
+        out.append(f"| {c['case']}/{c['controller']}/seed{c['seed']} | {p.get('train_steps', '—')} | "
+                   f"{fmt(float(p['train_s']), 1) if 'train_s' in p else '—'} | {len(curve) or '—'} | {last} |")
+    return out + [""]
