@@ -168,7 +168,10 @@ COMMANDS = {"run": cmd_run, "perf": cmd_perf, "check": cmd_check, "report": cmd_
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or an argparse usage error (2, one line already printed)
+        return int(exc.code or 0)
     try:
         return COMMANDS[args.command](args)
     except UsageError as exc:

@@ -160,8 +160,8 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     cells = plan_cells(profile, cases, controllers, seeds)
     out = Path(out)
     _check_folder(out, profile)
-    out.mkdir(parents=True, exist_ok=True)
     try:
+        out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write_probe"
         probe.write_text("ok")
         probe.unlink()

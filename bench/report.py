@@ -18,7 +18,7 @@ __all__ = ["write_summary", "summary_tables", "fmt", "stat_table"]
 
 #: columns of the per-case table (metric, header, decimals)
 CASE_METRICS = [
-    ("iae_norm", "IAE/Σ|step|", 3), ("iae", "IAE", 2), ("offset", "offset", 4), ("offset_over_eps", "offset/ε", 2),
+    ("iae_norm", "IAE norm", 3), ("iae", "IAE", 2), ("offset", "offset", 4), ("offset_over_eps", "offset/ε", 2),
     ("settling_time", "settling", 1), ("overshoot", "overshoot %", 1), ("input_tv", "input TV", 1),
     ("bound_violations", "bound viol.", 0), ("act_us_median", "act µs (median)", 1),
 ]
@@ -102,7 +102,7 @@ def write_summary(run_dir: str | Path) -> Path:
     tables = summary_tables(df)
     lines = [f"# Benchmark summary — profile `{cfg.get('profile')}`", "",
              f"{cfg.get('profile_description', '')}", "",
-             "Each entry: mean over seeds [95 % bootstrap CI] (DDPG: ; IQM over seeds). Units: plant time "
+             "Each entry: mean over seeds [95 % bootstrap CI]; for DDPG also the IQM over seeds. `IAE norm` = IAE / Σ|setpoint steps|. Units: plant time "
              "units (s; min for the distillation column). `offset` is the worst segment's mean |e| over its "
              "last 20 %; `offset/ε` ≤ 1 means every setpoint is held within the tracking band. "
              "`—` means not applicable or never reached.", ""]

@@ -1,0 +1,146 @@
+"""The bench: resumable runs, tidy metrics, reports, regression check and CLI exit codes.
+
+These use a small fixed-gain controller (tests/fakes.py) in place of the real ones, so they test
+the bench's mechanics in seconds; the real controllers are run end to end in test_end_to_end.py."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import controllers
+from bench.check import compare, tolerance_for
+from bench.cli import main
+from bench.experiment import METRIC_COLUMNS, run_benchmark
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def fake_registry(monkeypatch):
+    for k in list(controllers.REGISTRY):
+        monkeypatch.setitem(controllers.REGISTRY, k, "fakes:FakePI")
+
+
+@pytest.fixture
+def run_dir(tmp_path, fake_registry):
+    out = tmp_path / "run"
+    res = run_benchmark("quick", out, jobs=1, progress=False)
+    assert res["failed"] == [] and res["ran"] == 17
+    return out
+
+
+def test_run_folder_is_complete_and_tidy(run_dir):
+    df = pd.read_csv(run_dir / "metrics.csv")
+    assert list(df.columns) == METRIC_COLUMNS
+    assert set(df.case) == {"siso", "mimo", "hvac", "plant_change"}
+    assert set(df.controller) == {"pid", "lmpc", "nmpc", "ddpg", "ddpg_pretrained"}
+    for m in ("iae", "ise", "iae_norm", "offset", "settling_time", "overshoot", "input_tv", "bound_violations",
+              "act_us_median", "act_us_p95", "act_us_max"):
+        assert m in set(df.metric), m
+    pc = df[df.case == "plant_change"]
+    assert {"t_learn", "t_recover", "iae_before", "iae_after"} <= set(pc.metric)
+    assert len(list((run_dir / "trajectories").glob("*.npz"))) == 17
+    assert (run_dir / "config.json").exists()
+
+
+def test_resume_skips_finished_cells_and_gives_the_same_metrics(tmp_path, fake_registry, run_dir):
+    out = tmp_path / "partial"
+    run_benchmark("quick", out, cases=["siso"], jobs=1, progress=False)
+    before = (out / "cells" / "siso__pid__seed0.json").stat().st_mtime_ns
+    res = run_benchmark("quick", out, jobs=2, progress=False)
+    assert res["skipped"] == 4 and res["ran"] == 13
+    assert (out / "cells" / "siso__pid__seed0.json").stat().st_mtime_ns == before
+    a, b = pd.read_csv(out / "metrics.csv"), pd.read_csv(run_dir / "metrics.csv")
+    keep = lambda d: d[~d.metric.str.contains("_us_|_s$", regex=True)].reset_index(drop=True)  # noqa: E731
+    pd.testing.assert_frame_equal(keep(a), keep(b))
+
+
+def test_check_passes_unperturbed_and_fails_naming_perturbed_metrics(run_dir, capsys):
+    base = run_dir / "metrics.csv"
+    assert main(["check", str(run_dir), "--baseline", str(base)]) == 0
+    df = pd.read_csv(base)
+    i = df.index[(df.case == "mimo") & (df.controller == "lmpc") & (df.metric == "iae")][0]
+    df.loc[i, "value"] *= 1.01
+    j = df.index[(df.case == "siso") & (df.controller == "ddpg") & (df.metric == "offset")][0]
+    df.loc[j, "value"] += 1.0
+    k = df.index[(df.case == "siso") & (df.controller == "pid") & (df.metric == "act_us_median")][0]
+    df.loc[k, "value"] *= 100  # wall times are not checked
+    perturbed = run_dir.parent / "perturbed.csv"
+    df.to_csv(perturbed, index=False)
+    capsys.readouterr()
+    assert main(["check", str(run_dir), "--baseline", str(perturbed)]) == 1
+    out = capsys.readouterr().out
+    assert "mimo/lmpc/seed0 iae" in out and "siso/ddpg/seed0 offset" in out
+    assert "act_us_median" not in out and "2 of" in out
+
+
+def test_tolerances_tight_for_deterministic_loose_for_ddpg_none_for_wall_time():
+    assert tolerance_for("lmpc", "iae").rel <= 1e-5
+    assert tolerance_for("ddpg", "iae").rel >= 0.1
+    assert tolerance_for("nmpc", "act_us_median") is None and tolerance_for("ddpg", "train_s") is None
+    base = pd.DataFrame([("siso", "pid", 0, "iae", 10.0)], columns=METRIC_COLUMNS)
+    assert compare(base.iloc[0:0], base)[0].why == "cell missing from the run"
+
+
+def test_bad_usage_exits_2_with_one_line(tmp_path, capsys, run_dir):
+    cases = [
+        ["run", "--case", "nope"],
+        ["run", "--controller", "mpc"],
+        ["run", "--all", "--profile", "huge"],
+        ["run"],
+        ["report", str(tmp_path)],
+        ["check", str(tmp_path), "--baseline", str(run_dir / "metrics.csv")],
+        ["check", str(run_dir), "--baseline", str(tmp_path / "missing.csv")],
+        ["run", "--all", "--profile", "standard", "--out", str(run_dir)],  # a quick run folder
+        ["run", "--all", "--jobs", "0"],
+    ]
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "x.txt").write_text("not a run")
+    cases.append(["run", "--case", "siso", "--profile", "quick", "--out", str(tmp_path / "junk")])
+    for argv in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "error" in err and "Traceback" not in err, (argv, err)
+
+
+def test_cli_usage_errors_in_a_subprocess_exit_2_without_traceback(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file, not a folder")
+    for argv in (["run", "--case", "nope"], ["paper", str(tmp_path)],
+                 ["run", "--case", "siso", "--profile", "quick", "--out", str(blocker / "sub")]):
+        p = subprocess.run([sys.executable, "-m", "bench", *argv], cwd=ROOT, capture_output=True, text=True)
+        assert p.returncode == 2, (argv, p.stderr)
+        assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_report_and_paper_are_written(run_dir, tmp_path):
+    assert main(["report", str(run_dir)]) == 0
+    text = (run_dir / "summary.md").read_text()
+    assert "## siso" in text and "## Plant change" in text and "## Compute cost" in text
+    for f in ("siso_response.png", "mimo_response.png", "hvac_response.png", "plant_change_response.png",
+              "ddpg_learning_curves.png", "act_time.png", "iae_norm.png"):
+        assert (run_dir / "figures" / f).stat().st_size > 5000, f
+    assert main(["paper", str(run_dir), "--out", str(tmp_path / "paper")]) == 0
+    paper = (tmp_path / "paper" / "README.md").read_text()
+    assert "7.1 Model" in paper and "7.5 Optimisation" in paper and "≈ 2700 s" in paper
+    assert (tmp_path / "paper" / "figures" / "siso_response.png").exists()
+
+
+def test_failed_cell_is_reported_not_lost(tmp_path, monkeypatch, fake_registry):
+    import fakes
+
+    def boom(self, m):
+        if self.plant.name == "distillation":
+            raise RuntimeError("solver exploded")
+        return np.zeros(self.plant.nu) + self.plant.u_min
+
+    monkeypatch.setattr(fakes.FakePI, "act", boom)
+    res = run_benchmark("quick", tmp_path / "r", cases=["siso", "mimo"], controllers=["pid"], jobs=1, progress=False)
+    assert res["failed"] == ["mimo__pid__seed0"] and res["ran"] == 1
+    assert "solver exploded" in (tmp_path / "r" / "errors" / "mimo__pid__seed0.txt").read_text()
+    assert (tmp_path / "r" / "cells" / "siso__pid__seed0.json").exists()
