@@ -1,6 +1,6 @@
 # Two entry points, each sets up a virtual environment from the project's own files first.
 #   make bench   -> installs, then runs the whole benchmark (python -m bench run --all)
-#   make test    -> installs, then runs the test suite
+#   make test    -> installs, then runs the regression check and the test suite
 PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -13,7 +13,10 @@ $(BIN)/python:
 setup: $(BIN)/python
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
 
+# the regression check (quick profile vs results/baseline) first, then the tests, whose summary
+# line closes the output
 test: setup
+	$(BIN)/python -m bench check
 	$(BIN)/python -m pytest -q
 
 bench: setup
