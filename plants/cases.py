@@ -230,7 +230,9 @@ def _make_plant_change(seed: int) -> Case:
         name="plant_change", plant=plant, eps=np.array([0.1]), x0=np.array([0.0]),
         segments=segments_from([[2.0]], 6000), d=np.zeros((6001, 0)), seed=seed,
         events=(PlantChange(t=3000, gain_factor=2.0),), reward="linear",
-        _sample_setpoint=lambda rng: np.array([2.0]), _sample_x0=_siso_x0,
+        # training/tuning draws the siso ranges: the nominal plant is the same, and no controller
+        # is designed on the evaluation setpoint (DDPG's online variant never uses this sampler)
+        _sample_setpoint=_siso_setpoint, _sample_x0=_siso_x0,
         description="paper machine, setpoint 2 % for 6000 s; gain doubles (0.05 → 0.10) at t = 3000 s",
     )
 
