@@ -1,0 +1,187 @@
+"""All DDPG hyperparameters in one dataclass (paper Table 1, §4, §5, §8, §9) and the profiles.
+
+``DDPGConfig()`` is Table 1 exactly (the ``paper`` profile).  ``DDPGConfig(profile="standard",
+seed=1, train_steps=…)``: the profile selects the defaults, every other keyword overrides one
+field.  An unknown profile or field raises ``ValueError``.
+
+Equation / section numbers refer to the seed paper (Spielberg, "Process Control using Deep
+Reinforcement Learning").  Every value the paper does not give is marked "ours".
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "profile_changes"]
+
+
+@dataclass(init=False)
+class DDPGConfig:
+    """Hyperparameters of the DDPG controller (units in brackets).
+
+    Normalisation (ours, §3.1/§3.2 do not say): network inputs are the state mapped affinely from
+    the plant's known operating range to [−1, 1] (see ``controllers.ddpg.agent.Scaling``); the
+    actor's *linear* output layer is read in normalised action units, ``u = u_mid + u_half·z``,
+    so ``z = ±1`` are the input bounds; the critic sees the same normalised action.  The critic's
+    output is in reward units (not normalised).
+    """
+
+    # --- selection ---------------------------------------------------------------------------
+    profile: str = "paper"            # "paper" (Table 1) | "standard" | "quick"; see PROFILES
+    seed: int = 0                     # seeds torch.Generator and numpy Generator (ours)
+    variant: str = "online"           # plant_change only: "online" (from scratch) | "pretrained" (on siso)
+
+    # --- Table 1 -----------------------------------------------------------------------------
+    batch_size: int = 32              # Table 1: minibatch size n (Alg. 1 line 13)
+    actor_lr: float = 1e-4            # Table 1: policy learning rate, Adam step size (eq. 20)
+    critic_lr: float = 1e-4           # Table 1: critic learning rate, Adam step size (eq. 19)
+    actor_weight_decay: float = 0.0   # Table 1: policy weight decay
+    critic_weight_decay: float = 1e-2  # Table 1: L2 cost for each critic parameter (coupled, g += λθ)
+    tau: float = 1e-3                 # Table 1: target update rate τ (Alg. 1 lines 21–24)
+    replay_size: int = 100_000        # Table 1: replay memory size RM, older transitions discarded
+    noise_sigma: float = 0.2          # Table 1: exploration noise = OU σ in normalised action units
+                                      #   (ours: σ_phys = 0.2·(u_max − u_min)/2, as Lillicrap's ±1 actions)
+    gamma: float = 0.99               # Table 1: reward discount γ
+    warmup_steps: int = 50_000        # Table 1: warm-up time, env steps of random actions before training
+
+    # --- networks (§5; placement of batch norm is ours, after Lillicrap et al. 2016) --------------
+    hidden: tuple[int, int] = (400, 300)   # §5: 2 hidden layers, 400 and 300 ReLU units
+    bn_momentum: float = 0.01         # ours: running-statistics rate of batch norm (PyTorch convention)
+    bn_eps: float = 1e-5              # ours: batch-norm ε
+    adam_beta1: float = 0.9           # Adam defaults (Kingma & Ba) — the paper uses Adam [15]
+    adam_beta2: float = 0.999
+    adam_eps: float = 1e-8
+    final_init: float = 3e-3          # Lillicrap: output layers U(±3e−3), hidden U(±1/√fan_in)
+
+    # --- exploration (§4, Alg. 1 lines 4, 8) -----------------------------------------------------
+    noise_theta: float = 0.15         # OU mean reversion θ (Lillicrap; dt = 1 step)
+
+    # --- reward (§3.3) -----------------------------------------------------------------------
+    reward: str | None = None         # "linear" (eq. 17) | "polar" (eq. 18); None → the case's
+    reward_c: float = 1.0             # eq. 17 bonus c > 0 inside ε (ours: 1)
+
+    # --- state (§3.1, §8.4) ------------------------------------------------------------------
+    include_disturbances: bool = False  # §8.4: append measured disturbances d to ⟨y, y_sp⟩ (hvac)
+
+    # --- training budget (§4, §8.1) ----------------------------------------------------------
+    train_steps: int = 300_000        # ours (the paper gives no E): env steps incl. warm-up
+    updates_per_step: int = 1         # Alg. 1: one minibatch update per env step
+    episode_steps: int | None = None  # §8.1: 200 (None → case.episode_steps)
+    hold_steps: int | None = None     # §8.1: end after 5 steps within ε (None → case.hold_steps)
+
+    # --- §8.5, §8.6, §8.7 --------------------------------------------------------------------
+    replay_filter: bool = True        # §8.5: do not store repeated steady-state tuples
+    filter_tol: float = 1e-4          # ours: "repeated" = every normalised entry within this of the last stored
+    learning_switch: bool = True      # §8.6: stop learning (and storing, §8.7 noise) once tracking
+    switch_window: int = 100          # ours: window [steps] of the running mean of y − y_sp
+    switch_off: float = 0.5           # ours: learning off when |running mean(y) − y_sp| < switch_off·ε
+    switch_on: float = 3.0            # ours: learning back on when |running mean(y) − y_sp| > switch_on·ε
+    switch_min_steps: int = 200       # ours: learning steps before the switch may turn learning off
+
+    # --- online learning (plant_change, paper case 4) -------------------------------------------
+    online_warmup_steps: int = 200    # ours: random-action steps of the online run (≪ 50 000)
+    online_updates_per_step: int = 1  # Alg. 1: one update per plant step
+    online_noise_sigma: float | None = None  # None → noise_sigma
+    pretrain_steps: int | None = None  # "pretrained" variant: siso training steps (None → train_steps)
+
+    # --- bookkeeping -------------------------------------------------------------------------
+    checkpoint: str | None = None     # load this checkpoint instead of training (prepare())
+    save_checkpoint: str | None = None  # write a checkpoint here after training
+    max_train_seconds: float | None = None  # optional wall-clock cap (breaks exact reproducibility)
+
+    def __init__(self, profile: str = "paper", **overrides: Any) -> None:
+        if profile not in PROFILES:
+            raise ValueError(f"unknown DDPG profile {profile!r}; allowed: {sorted(PROFILES)}")
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = set(overrides) - names
+        if unknown:
+            raise ValueError(f"unknown DDPG option(s) {sorted(unknown)}; allowed: {sorted(names)}")
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, f.default if f.default is not dataclasses.MISSING else f.default_factory())  # type: ignore[misc]
+        for k, v in PROFILES[profile].items():
+            setattr(self, k, v)
+        for k, v in overrides.items():
+            setattr(self, k, v)
+        self.profile = profile
+        #: fields the caller set explicitly (per-case profile values never override these)
+        self._explicit = frozenset(overrides)
+        if isinstance(self.hidden, list):
+            self.hidden = tuple(self.hidden)
+        self._validate()
+
+    def _validate(self) -> None:
+        if self.variant not in ("online", "pretrained"):
+            raise ValueError(f"variant={self.variant!r} is unknown; allowed: ['online', 'pretrained']")
+        if self.reward is not None and self.reward not in ("linear", "polar"):
+            raise ValueError(f"reward={self.reward!r} is unknown; allowed: ['linear', 'polar', None]")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        positive_int = ("batch_size", "replay_size", "updates_per_step", "switch_window", "online_updates_per_step")
+        for k in positive_int:
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{k} must be a positive integer, got {v!r}")
+        for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{k} must be a non-negative integer, got {v!r}")
+        for k in ("actor_lr", "critic_lr", "tau", "gamma", "bn_eps", "adam_eps", "reward_c"):
+            v = getattr(self, k)
+            if not isinstance(v, (int, float)) or not v > 0:
+                raise ValueError(f"{k} must be > 0, got {v!r}")
+        if not 0 < self.tau <= 1 or not 0 < self.gamma < 1:
+            raise ValueError(f"need 0 < tau ≤ 1 and 0 < gamma < 1, got tau={self.tau}, gamma={self.gamma}")
+        if self.noise_sigma < 0 or self.noise_theta < 0:
+            raise ValueError(f"noise_sigma and noise_theta must be ≥ 0, got {self.noise_sigma}, {self.noise_theta}")
+        if len(self.hidden) != 2 or any(int(h) < 1 for h in self.hidden):
+            raise ValueError(f"hidden must be two positive layer sizes, got {self.hidden!r}")
+        if not self.switch_off < self.switch_on:
+            raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+#: The profiles.  ``paper`` is Table 1 (the dataclass defaults) unchanged.
+#:
+#: ``standard`` — a budget that trains every case within the benchmark's time (≈ 2 min per case
+#: and seed on one thread).  Changes from Table 1 / the paper defaults, all of them budgets:
+#:   * ``warmup_steps`` 50 000 → 5 000 random-action steps before the first update;
+#:   * ``train_steps`` 300 000 → 100 000 env steps in total (incl. the warm-up).
+#: (All other Table 1 values — n = 32, Adam 1e−4/1e−4, L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
+#: γ = 0.99 — and the §5 networks are kept.)
+#:
+#: ``quick`` — seconds, for CI and smoke tests; not expected to learn: small budget only.
+PROFILES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "standard": {
+        "warmup_steps": 5_000,
+        "train_steps": 100_000,
+    },
+    "quick": {
+        "warmup_steps": 200,
+        "train_steps": 1_000,
+        "online_warmup_steps": 50,
+    },
+}
+
+#: Per-case adjustments a profile makes on top of ``PROFILES`` (applied by the controller, unless
+#: the user passed the field explicitly).  Empty unless a case needs one; each entry says why.
+CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {},
+    "standard": {},
+    "quick": {},
+}
+
+
+def profile_changes(profile: str, case: str | None = None) -> dict[str, tuple[Any, Any]]:
+    """``{field: (paper value, profile value)}`` — every change a profile makes from Table 1."""
+    paper = DDPGConfig("paper")
+    changes = dict(PROFILES[profile])
+    if case is not None:
+        changes.update(CASE_PROFILES.get(profile, {}).get(case, {}))
+    return {k: (getattr(paper, k), v) for k, v in changes.items() if getattr(paper, k) != v}
+
