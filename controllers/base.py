@@ -44,7 +44,8 @@ def check_measurement(m: Measurement, ny: int) -> None:
         v = np.asarray(getattr(m, name), dtype=float)
         if not np.all(np.isfinite(v)):
             raise ValueError(f"measurement {name}={v.tolist()} at t={m.t} contains NaN/inf")
-    raise ValueError(f"measurement y and y_sp must have shape ({ny},), got {np.shape(m.y)}, {np.shape(m.y_sp)}")
+    raise ValueError(f"measurement y and y_sp must be numpy arrays of shape ({ny},), got "
+                     f"{type(m.y).__name__} {np.shape(m.y)}, {type(m.y_sp).__name__} {np.shape(m.y_sp)}")
 
 
 class Controller:
