@@ -1,0 +1,296 @@
+"""Linear (OSQP) and nonlinear (CasADi) MPC: closed loop on every case, lmpc/nmpc agreement,
+bad input, solver failures and the shared design pieces (controllers/lmpc.py, nmpc.py,
+mpc_common.py, estimation.py)."""
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+import pytest
+
+import plants
+from bench.metrics import compute_metrics
+from bench.runner import run_closed_loop
+from controllers import make_controller
+from controllers.base import Measurement
+from controllers.estimation import DisturbanceEstimator
+from controllers.mpc_common import (MPCConfig, SteadyStateTarget, condensed_qp, design_mpc, qp_matrices,
+                                    robustly_stable, terminal_weight)
+
+CASES = ["siso", "mimo", "hvac", "plant_change"]
+MPCS = ["lmpc", "nmpc"]
+
+
+@functools.lru_cache(maxsize=None)
+def closed_loop(name: str, case_name: str, **config):
+    """One evaluation run per (controller, case, config), shared by the tests of this file."""
+    case = plants.make_case(case_name)
+    ctl = make_controller(name, case, **config)
+    info = ctl.prepare()
+    traj = run_closed_loop(case, ctl)
+    return case, ctl, info, traj, compute_metrics(traj)
+
+
+# --- closed loop on every case ---------------------------------------------------------------
+
+@pytest.mark.parametrize("case_name", CASES)
+@pytest.mark.parametrize("name", MPCS)
+def test_closed_loop(name: str, case_name: str) -> None:
+    case, ctl, info, traj, M = closed_loop(name, case_name)
+    plant = case.plant
+    # stable: outputs stay in the plant's range and every segment settles into the band
+    assert np.all(np.isfinite(traj.y))
+    assert np.all(traj.y >= plant.y_min - 1.0) and np.all(traj.y <= plant.y_max + 1.0)
+    assert M["unsettled_steps"] == 0
+    # offset-free: offset ≤ ε on every segment
+    assert M["offset_over_eps"] <= 1.0, M
+    # hard input bounds: raw outputs never outside (nothing to clip), applied inputs inside
+    assert M["bound_violations"] == 0
+    assert np.array_equal(traj.u_raw, traj.u)
+    assert np.all(traj.u_raw >= plant.u_min) and np.all(traj.u_raw <= plant.u_max)
+    assert traj.stats["solve_failures"] == 0 and traj.stats["solves"] == case.n_steps
+    if case_name == "plant_change":
+        assert np.isfinite(M["t_recover"]) and np.isfinite(M["t_learn"])
+        assert M["offset"] <= case.eps[0]
+
+
+@pytest.mark.parametrize("name", MPCS)
+def test_prepare_record(name: str) -> None:
+    _, ctl, info, _, _ = closed_loop(name, "hvac")
+    json.dumps(info)  # JSON-serialisable
+    assert info["horizon"] >= 20 and info["setup_s"] > 0
+    assert info["r_weight"] > 0
+    json.dumps(ctl.describe())
+
+
+def test_nmpc_uses_only_the_active_valve_range() -> None:
+    _, _, info, traj, _ = closed_loop("nmpc", "hvac")
+    lo = info["active_input_range"][0][0]
+    assert 150.0 < lo < 160.0      # the valve's water flow is zero below ≈ 153.6
+    assert np.all(traj.u >= lo - 1e-5)   # IPOPT relaxes bounds by 1e-8 relative
+
+
+# --- lmpc and nmpc agree with the same model, horizon and weights --------------------------
+
+@pytest.mark.parametrize("case_name", ["siso", "mimo"])
+def test_lmpc_nmpc_agree(case_name: str) -> None:
+    _, lmpc, li, tl, ml = closed_loop("lmpc", case_name)
+    _, nmpc, ni, tn, mn = closed_loop("nmpc", case_name)
+    assert li["r_weight"] == ni["r_weight"] and li["horizon"] == ni["horizon"]
+    assert np.allclose(li["P"], ni["P"])
+    assert abs(ml["iae"] - mn["iae"]) / ml["iae"] < 0.01
+    assert np.max(np.abs(tl.y - tn.y)) < 1e-2 * np.max(np.abs(tl.y_sp))
+
+
+def test_agreement_with_rate_bounds_and_sqpmethod() -> None:
+    """Rate bounds are hard constraints in both; sqpmethod (qrqp) gives the same answer."""
+    _, _, _, tl, ml = closed_loop("lmpc", "siso", du_max=(5.0,))
+    _, _, _, tn, mn = closed_loop("nmpc", "siso", du_max=(5.0,), solver="sqpmethod")
+    for traj in (tl, tn):
+        assert np.max(np.abs(np.diff(traj.u[:, 0]))) <= 5.0 + 1e-9   # clipped into the rate bound
+    assert abs(ml["iae"] - mn["iae"]) / ml["iae"] < 0.01
+    assert ml["offset_over_eps"] <= 1.0 and mn["offset_over_eps"] <= 1.0
+
+
+# --- bad input and failures ------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", MPCS)
+def test_nan_measurement_raises(name: str) -> None:
+    case = plants.make_case("hvac")
+    ctl = make_controller(name, case, horizon=20)
+    x = np.array(case.x0)
+    good = Measurement(0, case.plant.output(x), np.array([30.0]), case.d[0], x)
+    ctl.act(good)   # builds lazily (no prepare() call)
+    for bad in (good._replace(y=np.array([np.nan])), good._replace(y_sp=np.array([np.inf])),
+                good._replace(d=np.array([0.75, np.nan, 7.0])), good._replace(x=np.array([np.nan, 30.0]))):
+        with pytest.raises(ValueError, match="NaN"):
+            ctl.act(bad)
+
+
+def test_bad_config_raises() -> None:
+    with pytest.raises(ValueError, match="horizon"):
+        make_controller("lmpc", "siso", horizon=0)
+    with pytest.raises(ValueError, match="solver"):
+        make_controller("nmpc", "siso", solver="snopt")
+    with pytest.raises(ValueError, match="unknown option"):
+        make_controller("lmpc", "siso", polish=True)
+
+
+@pytest.mark.parametrize("name", MPCS)
+def test_every_solve_failing_is_counted_and_the_run_completes(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """nmpc: IPOPT with max_iter = 0 never converges.  lmpc: OSQP's answers are all declared
+    failed (no status accepted) — a tiny max_iter does not fail every step, because a
+    warm-started step at steady state converges in one ADMM iteration."""
+    case = plants.make_case("siso")
+    if name == "lmpc":
+        import controllers.lmpc
+        monkeypatch.setattr(controllers.lmpc, "_OK", ())
+        ctl = make_controller(name, case)
+    else:
+        ctl = make_controller(name, case, max_iter=0)
+    traj = run_closed_loop(case, ctl)
+    assert traj.stats["solve_failures"] == traj.stats["solves"] == case.n_steps
+    M = compute_metrics(traj)
+    assert M["solve_failures"] == case.n_steps and M["bound_violations"] == 0
+    # no plan was ever computed: the fallback holds the last applied input (first: the target input)
+    assert np.all(traj.u == traj.u[0])
+    assert np.all(traj.u >= case.plant.u_min) and np.all(traj.u <= case.plant.u_max)
+
+
+def test_osqp_iteration_limit_is_a_counted_failure() -> None:
+    case = plants.make_case("siso")
+    traj = run_closed_loop(case, make_controller("lmpc", case, max_iter=1, check_termination=1))
+    assert 0 < traj.stats["solve_failures"] < traj.stats["solves"] == case.n_steps
+    assert compute_metrics(traj)["bound_violations"] == 0
+
+
+@pytest.mark.parametrize("name", MPCS)
+def test_failed_solve_holds_the_shifted_plan(name: str) -> None:
+    """Steps 101–103, just after the setpoint step at 100, fail (solver raises / reports failure):
+    the inputs are the plan of step 100, shifted; the next successful solve takes over again."""
+    case = plants.make_case("siso")
+    ctl = make_controller(name, case)
+    ctl.prepare()
+    plans: dict[int, np.ndarray] = {}
+    fail = {101, 102, 103}
+    if name == "lmpc":
+        solve = ctl._solve
+
+        def patched(q, l, u, us):
+            if ctl._solves in fail:
+                return False, None
+            return solve(q, l, u, us)
+        ctl._solve = patched
+    else:
+        solver = ctl._solver
+
+        class Failing:
+            def __call__(self, **kw):
+                if ctl._solves - 1 in fail:
+                    raise RuntimeError("forced failure")
+                return solver(**kw)
+
+            def stats(self):
+                return solver.stats()
+        ctl._solver = Failing()
+    act = ctl.act
+
+    ages: dict[int, int] = {}
+
+    def recording(m):
+        u = act(m)
+        plans[m.t], ages[m.t] = ctl._plan.plan.copy(), ctl._plan.age
+        return u
+    ctl.act = recording
+    traj = run_closed_loop(case, ctl)
+    assert traj.stats["solve_failures"] == 3
+    for k, t in enumerate(sorted(fail), start=1):
+        assert np.allclose(traj.u[t], plans[100][k])
+        assert ages[t] == k
+    assert ages[104] == 0      # solving again
+    assert compute_metrics(traj)["offset_over_eps"] <= 1.0
+
+
+# --- design pieces ---------------------------------------------------------------------------
+
+def test_robustness_rule_is_tight() -> None:
+    """The chosen r_weight keeps the unconstrained loop (estimator included) stable up to the
+    gain margin; a 3× more aggressive weight does not."""
+    case = plants.make_case("siso")
+    cfg = MPCConfig()
+    W = design_mpc(case, cfg)
+    A, B, C = W.model.A, W.model.B, W.model.C
+    gains = np.linspace(0.05, cfg.gain_margin, 60)
+    assert robustly_stable(A, B, C, *qp_matrices(W.qp, W.Q, W.R, W.S, W.P), W.Phi, gains)
+    R = W.R / 3.0
+    H, Gx, Gu = qp_matrices(W.qp, W.Q, R, W.S, terminal_weight(A, B, C, W.Q, R))
+    assert not robustly_stable(A, B, C, H, Gx, Gu, W.Phi, gains)
+
+
+def test_condensed_qp_is_the_shared_cost() -> None:
+    """½zᵀHz + (G_x δx0 + G_u δu₋₁)ᵀz + const equals the horizon cost of a random plan."""
+    W = design_mpc(plants.make_case("mimo"), MPCConfig(horizon=5, rate_weight=0.3))
+    A, B = W.model.A, W.model.B
+    H, Gx, Gu = qp_matrices(condensed_qp(A, B, W.model.C, 5), W.Q, W.R, W.S, W.P)
+    rng = np.random.default_rng(0)
+    dx0, dup = rng.normal(size=2), rng.normal(size=2)
+
+    def cost(z):
+        X, x = [dx0], dx0
+        U = [z[2 * k:2 * k + 2] for k in range(5)]
+        for k in range(5):
+            x = A @ x + B @ U[k]
+            X.append(x)
+        import casadi as ca
+        return float(W.cost([ca.DM(v) for v in X], [ca.DM(v) for v in U], ca.DM.zeros(2), ca.DM.zeros(2), ca.DM(dup)))
+
+    c0 = cost(np.zeros(10))
+    for _ in range(3):
+        z = rng.normal(size=10)
+        assert np.isclose(cost(z) - c0, 0.5 * z @ H @ z + (Gx @ dx0 + Gu @ dup) @ z, rtol=1e-9)
+
+
+def test_plant_filter_is_the_open_loop_model_error() -> None:
+    """With Φ = A the filter state D is x − x_model (the model run open loop): DMC's d̂."""
+    plant = plants.make_plant("distillation")
+    lm = plant.linearize(np.zeros(2), np.zeros(2))
+    x_true = np.zeros(2)
+    x_model = np.zeros(2)
+    true = plant.scaled_gain(1.7)
+    est = DisturbanceEstimator(lambda x, u, d, dn: lm.A @ x + lm.B @ u, lm.A)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        est.update(x_true, np.zeros(0))
+        assert np.allclose(est.D, x_true - x_model)
+        u = rng.uniform(0, 50, 2)
+        est.record(u)
+        x_true, x_model = true.step(x_true, u), plant.step(x_model, u)
+
+
+def test_nonlinear_target_is_a_steady_state_of_the_plant() -> None:
+    case = plants.make_case("hvac")
+    plant = case.plant
+    W = design_mpc(case, MPCConfig())
+    target = SteadyStateTarget.nonlinear(plant, W.model)
+    for r, d in ((30.0, plant.d_nominal), (35.0, plant.d_max), (32.0, plant.d_min)):
+        x_s, u_s, ok = target.solve(np.array([r]), np.asarray(d), np.zeros(2))
+        assert ok
+        assert np.allclose(plant.steady_state(u_s, d), x_s, atol=1e-6)
+        assert abs(x_s[1] - r) < 1e-6
+    # unreachable: clipped to the bound, reported
+    x_s, u_s, ok = target.solve(np.array([80.0]), plant.d_nominal, np.zeros(2))
+    assert not ok and plant.u_min[0] <= u_s[0] <= plant.u_max[0]
+
+
+@pytest.mark.parametrize("case_name", ["siso", "mimo"])
+def test_gain_error_with_saturation_on_tuning_steps(case_name: str) -> None:
+    """Robustness with input saturation, on steps that are not the evaluation scenario: the loop
+    stays stable and offset-free for input-gain factors 0.5 and 2 (what the linear rule of
+    design_mpc promises up to gain_margin = 3)."""
+    import dataclasses
+    from plants.cases import PlantChange, segments_from
+    base = plants.make_case(case_name)
+    sps = [[5.0], [3.0]] if case_name == "siso" else [[2.0, 1.8], [1.0, 1.2]]
+    segs = segments_from(sps, 150 if case_name == "siso" else 300)
+    for k in (0.5, 2.0):
+        case = dataclasses.replace(base, segments=segs, d=np.zeros((segs[-1].stop + 1, 0)),
+                                   events=(PlantChange(0, k),))
+        M = compute_metrics(run_closed_loop(case, make_controller("lmpc", case)))
+        assert M["offset_over_eps"] <= 1.0 and M["unsettled_steps"] == 0, (k, M)
+
+
+def test_unreachable_target_is_the_closest_reachable_steady_state() -> None:
+    """On the ill-conditioned column the target for an unreachable setpoint minimises the
+    weighted output error over the input box — far better than clipping u_s."""
+    case = plants.make_case("mimo")
+    plant = case.plant
+    W = design_mpc(case, MPCConfig())
+    target = SteadyStateTarget.linear(W.model, W.u_min, W.u_max, W.Q)
+    r = np.array([4.0, 1.0])                       # K⁻¹r lies far outside [0, 50]²
+    x_s, u_s, ok = target.solve(r, np.zeros(0), np.zeros(2))
+    assert not ok and np.all(u_s >= plant.u_min) and np.all(u_s <= plant.u_max)
+    assert np.allclose(plant.step(x_s, u_s), x_s)  # a steady state
+    clipped = np.clip(plant.steady_input(r), plant.u_min, plant.u_max)
+    err = lambda y: float((y - r) @ W.Q @ (y - r))
+    assert err(x_s) < err(plant.K @ clipped)
