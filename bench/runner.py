@@ -87,6 +87,17 @@ class Trajectory:
                    events=[int(e) for e in a.pop("events")], **a)
 
 
+def _measure(plant: Any, x: np.ndarray, y_sp: np.ndarray, d: np.ndarray, t: int, noise: float,
+             rng: np.random.Generator) -> Measurement:
+    """The measurement handed to the controller; optional noise (std ``noise``) on every sensor:
+    the outputs and the measured states alike."""
+    y, xm = plant.output(x), x.copy()
+    if noise:
+        y = y + rng.normal(0.0, noise, y.shape)
+        xm = xm + rng.normal(0.0, noise, xm.shape)
+    return Measurement(t, y, y_sp, d, xm)
+
+
 def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | None = None,
                     measurement_noise: float = 0.0) -> Trajectory:
     """Run ``controller`` on ``case``'s evaluation scenario.
@@ -111,10 +122,7 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
     if hasattr(controller, "reset"):
         controller.reset()
     clock = time.perf_counter_ns
-    y = plant.output(x)
-    if measurement_noise:
-        y = y + rng.normal(0.0, measurement_noise, ny)
-    m = Measurement(0, y, sp[0], dist[0], x.copy())
+    m = _measure(plant, x, sp[0], dist[0], 0, measurement_noise, rng)
     for t in range(n):
         if t in changes:
             plant = changes[t]
@@ -122,12 +130,9 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
         u = controller.act(m)
         act_ns[t] = clock() - t0
         u_raw, u_applied, _ = plant.check_action(u)
-        Y[t], X[t], U_raw[t], U[t] = m.y, x, u_raw, u_applied
+        Y[t], X[t], U_raw[t], U[t] = plant.output(x) if measurement_noise else m.y, x, u_raw, u_applied
         x = plant.step(x, u_applied, dist[t], dist[t + 1])
-        y = plant.output(x)
-        if measurement_noise:
-            y = y + rng.normal(0.0, measurement_noise, ny)
-        m = Measurement(t + 1, y, sp[min(t + 1, n - 1)], dist[t + 1], x.copy())
+        m = _measure(plant, x, sp[min(t + 1, n - 1)], dist[t + 1], t + 1, measurement_noise, rng)
         if learns and observe is not None:
             t0 = clock()
             observe(m, u_applied)
@@ -136,7 +141,7 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
     return Trajectory(
         case=case.name, controller=name or getattr(controller, "name", type(controller).__name__), seed=seed,
         dt=case.dt, t=T, y=Y, y_sp=sp.copy(), u_raw=U_raw, u=U, d=dist[:n].reshape(n, nd).copy(), x=X,
-        act_ns=act_ns, learn_ns=learn_ns, y_final=y, eps=np.asarray(case.eps, dtype=float),
+        act_ns=act_ns, learn_ns=learn_ns, y_final=plant.output(x), eps=np.asarray(case.eps, dtype=float),
         segments=[(s.start, s.stop) for s in case.segments], events=[e.t for e in case.events],
         u_min=np.asarray(plant0.u_min, dtype=float), u_max=np.asarray(plant0.u_max, dtype=float),
         y0=plant0.output(np.asarray(case.x0, dtype=float)), stats=stats,
