@@ -89,6 +89,8 @@ class DDPGConfig:
     checkpoint: str | None = None     # load this checkpoint instead of training (prepare())
     save_checkpoint: str | None = None  # write a checkpoint here after training
     max_train_seconds: float | None = None  # optional wall-clock cap (breaks exact reproducibility)
+    validate_every: int = 0           # diagnostics: every N steps, deterministic policy on 10 fresh
+                                      #   *training* episodes (fixed seed; never the evaluation scenario)
 
     def __init__(self, profile: str = "paper", **overrides: Any) -> None:
         if profile not in PROFILES:
@@ -122,7 +124,7 @@ class DDPGConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{k} must be a positive integer, got {v!r}")
-        for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps"):
+        for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps", "validate_every"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{k} must be a non-negative integer, got {v!r}")

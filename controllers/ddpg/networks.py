@@ -49,7 +49,7 @@ __all__ = ["Actor", "Critic", "batch_norm", "invert_gradients", "init_networks",
 @dataclass
 class Batch:
     """A minibatch in network units: ``s``, ``s2`` (B, ns) normalised states, ``a`` (B, nu)
-    normalised actions, ``r`` (B,) rewards."""
+    normalised actions, ``r`` (B, 1) or (B,) rewards."""
 
     s: torch.Tensor
     a: torch.Tensor
@@ -164,7 +164,7 @@ class ReferenceDDPG:
         cfg = self.cfg
         # 1. target, eq. 19 (Alg. 1 line 14): y = r + γ Q'(s', μ'(s'))
         with torch.no_grad():
-            y = b.r + cfg.gamma * self.critic_t(b.s2, self.actor_t(b.s2, bn="eval"), bn="eval")
+            y = b.r.reshape(-1) + cfg.gamma * self.critic_t(b.s2, self.actor_t(b.s2, bn="eval"), bn="eval")
         # 2. critic, eq. 19 (Alg. 1 lines 15–16); L2 via Adam weight_decay
         q = self.critic(b.s, b.a, bn="train")
         critic_loss = ((q - y) ** 2).mean()

@@ -1,0 +1,255 @@
+"""The DDPG agent: scaling to network units, networks + replay + noise, the §8.6 learning
+switch, and the numpy policy used for acting.
+
+State (§3.1, §8.4): ``s = ⟨y, y_sp⟩`` — optionally followed by the measured disturbances ``d``
+(``include_disturbances``, heating coil).  Network inputs are ``(v − centre)/half_width`` per
+entry, with the plant's known ranges (ours; ``STATE_RANGES``): outputs *and* setpoints share the
+output range, so the tracking error stays a difference of two inputs; disturbances use their
+random-walk range.  Actions: ``u = u_mid + u_half·z`` with ``z`` the actor's linear output, so
+``z = ±1`` are the bounds (eq. 21 is applied there).
+"""
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .config import DDPGConfig
+from .fast import FastDDPG
+from .networks import ReferenceDDPG
+from .noise import OUNoise
+from .replay import ReplayMemory
+
+__all__ = ["Scaling", "STATE_RANGES", "LearningSwitch", "DDPGAgent", "NumpyPolicy"]
+
+#: Output (and setpoint) range per plant used to normalise network inputs (ours):
+#:   paper machine: outputs live in [0, 10] % (SPEC §1.1; setpoints {0, …, 10});
+#:   distillation:  outputs in [0, 5]² (SPEC §1.2; the training setpoints' range);
+#:   heating coil:  T_ao in [15, 50] °C (covers the training initial states — steady states for
+#:                  valve 170…300 over the disturbance range — and the setpoints 30…35 °C).
+STATE_RANGES: dict[str, tuple[list[float], list[float]]] = {
+    "paper_machine": ([0.0], [10.0]),
+    "distillation": ([0.0, 0.0], [5.0, 5.0]),
+    "heating_coil": ([15.0], [50.0]),
+}
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Affine maps between physical units and network units (module docstring)."""
+
+    s_centre: np.ndarray
+    s_half: np.ndarray
+    u_mid: np.ndarray
+    u_half: np.ndarray
+    ny: int
+    nd: int
+
+    @classmethod
+    def for_plant(cls, plant, include_disturbances: bool) -> "Scaling":
+        lo, hi = STATE_RANGES.get(plant.name, (list(plant.y_min), list(plant.y_max)))
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        parts_lo, parts_hi = [lo, lo], [hi, hi]
+        nd = 0
+        if include_disturbances:
+            parts_lo.append(np.asarray(plant.d_min, float))
+            parts_hi.append(np.asarray(plant.d_max, float))
+            nd = plant.nd
+        slo, shi = np.concatenate(parts_lo), np.concatenate(parts_hi)
+        u_min, u_max = np.asarray(plant.u_min, float), np.asarray(plant.u_max, float)
+        return cls((slo + shi) / 2, (shi - slo) / 2, (u_min + u_max) / 2, (u_max - u_min) / 2, plant.ny, nd)
+
+    @property
+    def ns(self) -> int:
+        return self.s_centre.size
+
+    @property
+    def nu(self) -> int:
+        return self.u_mid.size
+
+    def state(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+        """Physical ``⟨y, y_sp[, d]⟩`` → normalised state."""
+        parts = [y, y_sp] if self.nd == 0 else [y, y_sp, d]
+        return (np.concatenate(parts) - self.s_centre) / self.s_half
+
+    def obs(self, obs: np.ndarray) -> np.ndarray:
+        """A ``ProcessControlEnv`` observation (same layout) → normalised state."""
+        return (np.asarray(obs, dtype=float) - self.s_centre) / self.s_half
+
+    def to_phys(self, z: np.ndarray) -> np.ndarray:
+        return self.u_mid + self.u_half * z
+
+    def to_norm(self, u: np.ndarray) -> np.ndarray:
+        return (np.asarray(u, dtype=float) - self.u_mid) / self.u_half
+
+    def to_dict(self) -> dict:
+        return {k: np.asarray(getattr(self, k)).tolist() for k in ("s_centre", "s_half", "u_mid", "u_half")} | {
+            "ny": self.ny, "nd": self.nd}
+
+
+class LearningSwitch:
+    """§8.6 learning switch (and §8.7: exploration noise follows it).
+
+    "Once the system tracks the setpoint and has reached a steady state, the learning … can be
+    stopped … once the learning is stopped, the … samples are not added to replay memory.  This
+    can be attained by comparing the running mean of the output and the setpoint, if the
+    difference is less than a negligible amount".  Here: ``e[t] = max_i |y_i − y_sp,i| / ε_i``;
+    ``m`` = mean of ``e`` over the last ``window`` steps.  Learning turns off when the window is
+    full, at least ``min_steps`` learning steps have passed and ``m < off``; it turns back on
+    (a plant change, a new setpoint) when ``m > on`` (``off < on``: hysteresis)."""
+
+    def __init__(self, eps: np.ndarray, window: int, off: float, on: float, min_steps: int = 0,
+                 enabled: bool = True) -> None:
+        self.eps = np.asarray(eps, dtype=float)
+        self.window, self.off, self.on, self.min_steps, self.enabled = int(window), float(off), float(on), int(min_steps), enabled
+        self.reset()
+
+    def reset(self) -> None:
+        self.learning = True
+        self._e: collections.deque[float] = collections.deque(maxlen=self.window)
+        self._sum = 0.0
+        self.steps_learning = 0
+        self.toggles: list[tuple[int, bool]] = []
+        self._t = 0
+
+    @property
+    def running_mean(self) -> float:
+        return self._sum / len(self._e) if self._e else float("inf")
+
+    def update(self, y: np.ndarray, y_sp: np.ndarray) -> bool:
+        """Feed one measurement; returns whether learning is on for the next step."""
+        e = float(np.max(np.abs(np.asarray(y) - np.asarray(y_sp)) / self.eps))
+        if len(self._e) == self.window:
+            self._sum -= self._e[0]
+        self._e.append(e)
+        self._sum += e
+        self._t += 1
+        if self.learning:
+            self.steps_learning += 1
+        if not self.enabled:
+            return self.learning
+        m = self.running_mean
+        if self.learning and len(self._e) == self.window and self.steps_learning >= self.min_steps and m < self.off:
+            self.learning = False
+            self.toggles.append((self._t, False))
+        elif not self.learning and m > self.on:
+            self.learning = True
+            self.toggles.append((self._t, True))
+        return self.learning
+
+
+class NumpyPolicy:
+    """The deterministic actor for acting: batch norm (eval mode), the input normalisation and
+    the action scaling folded into three affine layers, evaluated in numpy float32:
+    ``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3`` with ``x = ⟨y, y_sp[, d]⟩`` in physical units."""
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], scaling: Scaling) -> None:
+        (W1, b1), (W2, b2), (W3, b3) = layers           # (out, in) matrices, float64
+        # input: s = (x − c)/h  →  W1 s = (W1/h) x − (W1/h) c
+        W1x = W1 / scaling.s_half[None, :]
+        b1x = b1 - W1x @ scaling.s_centre
+        # output: u = u_mid + u_half·z
+        W3u = W3 * scaling.u_half[:, None]
+        b3u = scaling.u_mid + scaling.u_half * b3
+        f32 = np.float32
+        self.W1, self.b1 = np.ascontiguousarray(W1x.T, f32), b1x.astype(f32)
+        self.W2, self.b2 = np.ascontiguousarray(W2.T, f32), b2.astype(f32)
+        self.W3, self.b3 = np.ascontiguousarray(W3u.T, f32), b3u.astype(f32)
+        self.nd = scaling.nd
+        self._x = np.empty(scaling.ns, dtype=f32)
+        self._ny = scaling.ny
+
+    def __call__(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+        x, ny = self._x, self._ny
+        x[:ny] = y
+        x[ny:2 * ny] = y_sp
+        if self.nd:
+            x[2 * ny:] = d
+        h = x @ self.W1
+        h += self.b1
+        np.maximum(h, 0.0, out=h)
+        h2 = h @ self.W2
+        h2 += self.b2
+        np.maximum(h2, 0.0, out=h2)
+        return (h2 @ self.W3 + self.b3).astype(np.float64)
+
+
+class DDPGAgent:
+    """Networks (fast or reference implementation), replay memory, OU noise and scaling.
+
+    Random streams (all from ``cfg.seed``): one ``torch.Generator`` for the network
+    initialisation and minibatch sampling, one ``numpy`` Generator for warm-up actions and noise."""
+
+    def __init__(self, scaling: Scaling, cfg: DDPGConfig, implementation: str = "fast") -> None:
+        self.scaling, self.cfg = scaling, cfg
+        ss = np.random.SeedSequence(cfg.seed)
+        t_seed, n_seed, e_seed = (int(c.generate_state(1)[0]) for c in ss.spawn(3))
+        self.torch_gen = torch.Generator().manual_seed(t_seed)
+        self.rng = np.random.default_rng(n_seed)
+        self.env_seed = e_seed
+        ns, nu = scaling.ns, scaling.nu
+        if implementation == "fast":
+            self.learner = FastDDPG(ns, nu, cfg, self.torch_gen)
+        elif implementation == "reference":
+            self.learner = ReferenceDDPG(ns, nu, cfg, self.torch_gen)
+        else:
+            raise ValueError(f"implementation={implementation!r} is unknown; allowed: ['fast', 'reference']")
+        self.implementation = implementation
+        self.replay = ReplayMemory(cfg.replay_size, ns, nu, self.torch_gen,
+                                   filter_tol=cfg.filter_tol if cfg.replay_filter else None)
+        self.noise = OUNoise(nu, cfg.noise_theta, cfg.noise_sigma, self.rng)
+        self.updates = 0
+
+    # --- acting -----------------------------------------------------------------------------
+    def policy_z(self, s: np.ndarray) -> np.ndarray:
+        """Deterministic μ(s), normalised units, for one normalised state (torch, eval mode)."""
+        st = torch.as_tensor(s, dtype=torch.float32).reshape(1, -1)
+        if isinstance(self.learner, FastDDPG):
+            z = self.learner.policy(st)
+        else:
+            with torch.no_grad():
+                z = self.learner.actor(st, bn="eval")
+        return z.numpy()[0].astype(np.float64)
+
+    def random_z(self) -> np.ndarray:
+        """A warm-up action (Alg. 1 line 2, "random policies"): uniform over the bounds."""
+        return self.rng.uniform(-1.0, 1.0, self.scaling.nu)
+
+    def numpy_policy(self) -> NumpyPolicy:
+        if isinstance(self.learner, FastDDPG):
+            layers = self.learner.folded_actor()
+        else:
+            from .networks import fold_actor
+            sd = {k: v.detach() for k, v in self.learner.actor.state_dict().items()}
+            layers = [(W.double().numpy(), b.double().numpy()) for W, b in fold_actor(sd, self.cfg.bn_eps)]
+        return NumpyPolicy(layers, self.scaling)
+
+    # --- learning ---------------------------------------------------------------------------
+    def store(self, s: np.ndarray, a: np.ndarray, r: float, s2: np.ndarray) -> bool:
+        return self.replay.add(s, a, r, s2)
+
+    def learn(self, n_updates: int = 1) -> int:
+        """``n_updates`` minibatch updates (Alg. 1 lines 13–24) if the replay holds a minibatch."""
+        if len(self.replay) < self.cfg.batch_size:
+            return 0
+        for _ in range(n_updates):
+            self.learner.update(self.replay.sample(self.cfg.batch_size))
+        self.updates += n_updates
+        return n_updates
+
+    # --- persistence ------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        if isinstance(self.learner, FastDDPG):
+            learner = self.learner.state_dict()
+        else:
+            raise ValueError("checkpoints are written from the fast implementation only")
+        return {"learner": learner, "replay": self.replay.state_dict(), "updates": self.updates,
+                "noise": self.noise.x.tolist()}
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.learner.load_state_dict(sd["learner"])
+        self.replay.load_state_dict(sd["replay"])
+        self.updates = int(sd["updates"])
+        self.noise.x = np.asarray(sd["noise"], dtype=float)

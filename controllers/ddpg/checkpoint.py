@@ -1,0 +1,55 @@
+"""Checkpoints: ``torch.save`` of the agent's state dicts, the configuration and the case name.
+
+Written atomically (temporary file, then rename).  Loading checks the format, the case and the
+network/state sizes, and raises ``ValueError`` with a clear message for a corrupt, foreign or
+mismatched file (never a bare unpickling error).
+"""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import torch
+
+__all__ = ["save_checkpoint", "load_checkpoint", "FORMAT", "VERSION"]
+
+FORMAT = "drlpc-ddpg-checkpoint"
+VERSION = 1
+
+
+def save_checkpoint(path: str, *, agent_state: dict, config: dict, case: str, scaling: dict,
+                    info: dict | None = None) -> None:
+    payload = {"format": FORMAT, "version": VERSION, "case": case, "config": config, "scaling": scaling,
+               "agent": agent_state, "info": info or {}}
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    tmp = f"{path}.tmp.{os.getpid()}"
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str, *, case: str, ns: int, nu: int, hidden: tuple[int, int]) -> dict[str, Any]:
+    """Read and validate a checkpoint for ``case`` with state size ``ns``, action size ``nu`` and
+    hidden layers ``hidden``."""
+    if not os.path.isfile(path):
+        raise ValueError(f"DDPG checkpoint {path!r} does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # corrupt, truncated or not a torch file
+        raise ValueError(f"DDPG checkpoint {path!r} is corrupt or not a checkpoint: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ValueError(f"{path!r} is not a DDPG checkpoint of this benchmark (format {FORMAT!r})")
+    if payload.get("version") != VERSION:
+        raise ValueError(f"DDPG checkpoint {path!r} has version {payload.get('version')!r}, expected {VERSION}")
+    if payload.get("case") != case:
+        raise ValueError(f"DDPG checkpoint {path!r} was trained on case {payload.get('case')!r}, not {case!r}")
+    cfg = payload.get("config", {})
+    got_hidden = tuple(cfg.get("hidden", ()))
+    if got_hidden != tuple(hidden):
+        raise ValueError(f"DDPG checkpoint {path!r} has hidden layers {got_hidden}, expected {tuple(hidden)}")
+    sc = payload.get("scaling", {})
+    got_ns, got_nu = len(sc.get("s_centre", [])), len(sc.get("u_mid", []))
+    if (got_ns, got_nu) != (ns, nu):
+        raise ValueError(f"DDPG checkpoint {path!r} has state/action sizes ({got_ns}, {got_nu}), expected ({ns}, {nu}) "
+                         "(e.g. include_disturbances differs)")
+    return payload

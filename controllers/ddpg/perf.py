@@ -1,0 +1,83 @@
+"""Throughput of the DDPG update and the action call (what ``python -m bench perf`` reports).
+
+    >>> from controllers.ddpg.perf import benchmark_updates
+    >>> benchmark_updates(3.0)
+    {'updates_per_s_fast': …, 'updates_per_s_reference': …, 'act_us_median': …, …}
+
+One thread, ``torch.set_flush_denormal(True)``, the paper's networks (400–300, batch norm),
+minibatch 32, the siso sizes (state ⟨y, y_sp⟩, one input); minibatches are drawn from a full
+replay memory of random transitions, so sampling is included.  The networks are first trained
+for a few hundred updates so the weights are not at their initial values.
+
+Run as a script: ``python -m controllers.ddpg.perf [seconds]``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from .agent import NumpyPolicy, Scaling
+from .config import DDPGConfig
+from .fast import FastDDPG
+from .networks import ReferenceDDPG
+from .replay import ReplayMemory
+
+__all__ = ["benchmark_updates"]
+
+
+def _rate(learner, replay: ReplayMemory, seconds: float, batch: int) -> float:
+    for _ in range(20):
+        learner.update(replay.sample(batch))
+    n, t0 = 0, time.perf_counter()
+    while True:
+        for _ in range(10):
+            learner.update(replay.sample(batch))
+        n += 10
+        dt = time.perf_counter() - t0
+        if dt >= seconds:
+            return n / dt
+
+
+def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[str, float]:
+    """Updates per second of the fast and the reference (autograd) implementation, ``seconds``
+    of each, and the median wall time of the numpy policy's action call in µs."""
+    from .controller import setup_torch
+    setup_torch()
+    cfg = DDPGConfig("paper")
+    ns, nu, B = 2, 1, cfg.batch_size
+    gen = torch.Generator().manual_seed(0)
+    replay = ReplayMemory(cfg.replay_size, ns, nu, gen)
+    rows = torch.rand(cfg.replay_size, 2 * ns + nu + 1, generator=gen) * 2 - 1
+    replay.data.copy_(rows)
+    replay.size = cfg.replay_size
+    fast = FastDDPG(ns, nu, cfg, torch.Generator().manual_seed(1))
+    ref = ReferenceDDPG(ns, nu, cfg, torch.Generator().manual_seed(1))
+    for _ in range(300):
+        fast.update(replay.sample(B))
+    fast_rate = _rate(fast, replay, seconds, B)
+    ref_rate = _rate(ref, replay, seconds, B)
+
+    import plants
+    plant = plants.make_plant("paper_machine")
+    policy = NumpyPolicy(fast.folded_actor(), Scaling.for_plant(plant, False))
+    y, ysp = np.array([3.0]), np.array([4.0])
+    ns_ = np.empty(act_calls, dtype=np.int64)
+    clock = time.perf_counter_ns
+    for _ in range(200):
+        policy(y, ysp)
+    for i in range(act_calls):
+        t0 = clock()
+        policy(y, ysp)
+        ns_[i] = clock() - t0
+    return {"updates_per_s_fast": fast_rate, "updates_per_s_reference": ref_rate,
+            "speedup": fast_rate / ref_rate, "act_us_median": float(np.median(ns_)) / 1e3,
+            "act_us_p95": float(np.percentile(ns_, 95)) / 1e3, "batch_size": float(B), "threads": 1.0}
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+    res = benchmark_updates(float(sys.argv[1]) if len(sys.argv) > 1 else 3.0)
+    for k, v in res.items():
+        print(f"{k:24s} {v:10.2f}")

@@ -1,0 +1,120 @@
+"""Offline training on the case's training episodes (Algorithm 1; §4, §8.1).
+
+Episodes come from ``plants.ProcessControlEnv(case, mode="train")``, i.e. from
+``case.sample_training_episode``: a random setpoint from the case's range, a randomised initial
+output (and, for the coil, a fresh disturbance walk); an episode ends after 200 steps or once
+every output has stayed within ε for 5 steps (§8.1).  The evaluation scenario is never used.
+
+Per env step: ``a = μ(s) + N`` (OU noise, reset each episode) — or a uniform random action
+during the first ``warmup_steps`` (Table 1) —, the plant clips it to the bounds (§9.2), the
+transition with the *applied* action is stored (§8.5 filter), then ``updates_per_step``
+minibatch updates (none during the warm-up).  Every transition bootstraps: neither episode end
+is a termination of the plant.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from .agent import DDPGAgent
+
+__all__ = ["train_offline", "validate"]
+
+
+def _make_env(case, cfg, reward: str):
+    from plants.env import ProcessControlEnv
+    return ProcessControlEnv(case, mode="train", reward=reward, c=cfg.reward_c,
+                             include_disturbances=cfg.include_disturbances,
+                             max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps)
+
+
+def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed: int = 12345) -> dict[str, float]:
+    """Deterministic policy on ``episodes`` fresh *training* episodes (fixed validation seed,
+    never the evaluation scenario), run for the full episode length without early end: mean
+    |e|/ε over each episode's last 20 % steps and the fraction of episodes ending within ε."""
+    env = _make_env(case, cfg, reward)
+    env.hold_steps = 10 ** 9  # run the whole episode
+    pol = agent.numpy_policy()
+    sc = agent.scaling
+    ny = sc.ny
+    tails, inside = [], []
+    obs, _ = env.reset(seed=seed)
+    for _ in range(episodes):
+        errs = []
+        done = False
+        while not done:
+            y, ysp = obs[:ny], obs[ny:2 * ny]
+            u = pol(y, ysp, obs[2 * ny:] if sc.nd else None)
+            obs, _, term, trunc, _ = env.step(np.clip(u, env.case.plant.u_min, env.case.plant.u_max))
+            errs.append(np.max(np.abs(obs[:ny] - obs[ny:2 * ny]) / env.eps))
+            done = term or trunc
+        k = max(1, len(errs) // 5)
+        tails.append(float(np.mean(errs[-k:])))
+        inside.append(float(errs[-1] <= 1.0))
+        obs, _ = env.reset()
+    return {"val_tail_err_over_eps": float(np.mean(tails)), "val_frac_within_eps": float(np.mean(inside))}
+
+
+def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None = None, progress: bool = False,
+                  validate_every: int = 0, desc: str | None = None) -> dict[str, Any]:
+    """Train ``agent`` for ``steps`` env steps (default ``cfg.train_steps``, warm-up included).
+
+    Returns ``{"train_steps", "train_s", "updates", "episodes", "learning_curve": [...],
+    "validation": [...]}``; each learning-curve entry is one episode: ``{"episode", "step"
+    (env steps at its end), "return", "mean_abs_e" (mean over outputs and steps of |y − y_sp|),
+    "length", "warmup"}``."""
+    steps = cfg.train_steps if steps is None else steps
+    env = _make_env(case, cfg, reward)
+    sc = agent.scaling
+    ny, plant = sc.ny, env.case.plant
+    obs, _ = env.reset(seed=agent.env_seed)
+    s = sc.obs(obs)
+    agent.noise.reset()
+    curve: list[dict[str, Any]] = []
+    vals: list[dict[str, Any]] = []
+    ep_ret, ep_err, ep_len = 0.0, 0.0, 0
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=steps, desc=desc or f"ddpg {case.name}", unit="step", mininterval=1.0, leave=False)
+    step = 0
+    for step in range(1, steps + 1):
+        warm = step <= cfg.warmup_steps
+        z = agent.random_z() if warm else agent.policy_z(s) + agent.noise.sample()
+        obs2, r, term, trunc, info = env.step(sc.to_phys(z))
+        s2 = sc.obs(obs2)
+        agent.store(s, sc.to_norm(info["u_applied"]), r, s2)
+        if not warm:
+            agent.learn(cfg.updates_per_step)
+        ep_ret += r
+        ep_err += float(np.mean(np.abs(obs2[:ny] - obs2[ny:2 * ny])))
+        ep_len += 1
+        s = s2
+        if term or trunc:
+            curve.append({"episode": len(curve) + 1, "step": step, "return": ep_ret, "mean_abs_e": ep_err / ep_len,
+                          "length": ep_len, "warmup": warm})
+            if bar is not None and len(curve) % 10 == 0:
+                recent = curve[-20:]
+                bar.set_postfix(ret=f"{np.mean([c['return'] for c in recent]):.1f}",
+                                abs_e=f"{np.mean([c['mean_abs_e'] for c in recent]):.3f}", refresh=False)
+            obs, _ = env.reset()
+            s = sc.obs(obs)
+            agent.noise.reset()
+            ep_ret, ep_err, ep_len = 0.0, 0.0, 0
+        if bar is not None and step % 500 == 0:
+            bar.update(500)
+        if validate_every and step % validate_every == 0 and not warm:
+            v = validate(agent, case, cfg, reward)
+            v["step"] = step
+            vals.append(v)
+        if cfg.max_train_seconds is not None and time.perf_counter() - t0 > cfg.max_train_seconds:
+            break
+    if bar is not None:
+        bar.close()
+    del plant
+    return {"train_steps": step, "train_s": time.perf_counter() - t0, "updates": agent.updates,
+            "episodes": len(curve), "learning_curve": curve, "validation": vals,
+            "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered}

@@ -1,0 +1,334 @@
+"""DDPG controller: equations, mechanisms, fast == autograd, checkpoints, closed loop (fast, ≤ ~60 s)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+import plants
+from bench.metrics import compute_metrics
+from bench.runner import run_closed_loop
+from controllers import make_controller
+from controllers.base import Measurement
+from controllers.ddpg import DDPGConfig, DDPGController, DDPGPretrainedController
+from controllers.ddpg.agent import LearningSwitch, NumpyPolicy, Scaling
+from controllers.ddpg.checkpoint import load_checkpoint
+from controllers.ddpg.fast import FastDDPG
+from controllers.ddpg.networks import Batch, ReferenceDDPG, invert_gradients, soft_update_
+from controllers.ddpg.replay import ReplayMemory
+
+torch.set_num_threads(1)
+
+
+def _batch(gen: torch.Generator, ns: int, nu: int, B: int = 32, dtype=torch.float64) -> Batch:
+    return Batch(s=torch.randn(B, ns, generator=gen, dtype=dtype),
+                 a=torch.rand(B, nu, generator=gen, dtype=dtype) * 2.4 - 1.2,   # some outside ±1
+                 r=torch.randn(B, 1, generator=gen, dtype=dtype),
+                 s2=torch.randn(B, ns, generator=gen, dtype=dtype))
+
+
+def _pair(ns: int = 3, nu: int = 2, dtype=torch.float64, **cfg):
+    cfg = DDPGConfig(**cfg)
+    ref = ReferenceDDPG(ns, nu, cfg, torch.Generator().manual_seed(0), dtype)
+    fast = FastDDPG(ns, nu, cfg, torch.Generator().manual_seed(0), dtype)
+    return cfg, ref, fast
+
+
+# --- eq. 21 -----------------------------------------------------------------------------------
+
+def test_eq21_hand_computed_normalised_bounds():
+    p = torch.tensor([-1.0, -0.5, 0.0, 0.5, 1.0, -1.0, 1.5, -1.5])
+    g = torch.tensor([2.0, 2.0, -1.0, -1.0, 3.0, -4.0, 1.0, -2.0])
+    # increase → ×(1 − p)/2, decrease → ×(p + 1)/2
+    expected = torch.tensor([2.0 * 1.0,     # at p_min, increasing: full gradient
+                             2.0 * 0.75,    # inside
+                             -1.0 * 0.5,    # inside, decreasing
+                             -1.0 * 0.75,
+                             0.0,           # at p_max, increasing: suppressed
+                             0.0,           # at p_min, decreasing: suppressed
+                             1.0 * -0.25,   # beyond p_max: inverted (pushes back inside)
+                             -2.0 * -0.25])  # beyond p_min: inverted
+    assert torch.allclose(invert_gradients(g, p), expected)
+
+
+def test_eq21_hand_computed_physical_bounds():
+    # steam flow bounds [0, 100]: p = 25 with an increasing gradient 4 → 4·75/100 = 3;
+    # p = 25 with a decreasing gradient −4 → −4·25/100 = −1; p = 100 increasing → 0
+    out = invert_gradients(torch.tensor([4.0, -4.0, 5.0]), torch.tensor([25.0, 25.0, 100.0]), 0.0, 100.0)
+    assert torch.allclose(out, torch.tensor([3.0, -1.0, 0.0]))
+
+
+def test_eq21_fast_identity_matches_definition():
+    # fast.py uses ∇·(1 ∓ p)/2 = (∇ − |∇|·p)/2 for bounds ±1
+    gen = torch.Generator().manual_seed(3)
+    g, p = torch.randn(1000, generator=gen), torch.randn(1000, generator=gen) * 1.5
+    assert torch.allclose(invert_gradients(g, p), (g - g.abs() * p) / 2, atol=1e-7)
+
+
+# --- fast == autograd reference ---------------------------------------------------------------
+
+@pytest.mark.parametrize("ns,nu", [(2, 1), (4, 2), (5, 1)])
+def test_fast_update_equals_autograd_reference(ns, nu):
+    cfg, ref, fast = _pair(ns, nu, actor_lr=1e-3, critic_lr=1e-3, tau=0.05, bn_momentum=0.1)
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(4):
+        b = _batch(gen, ns, nu)
+        ref.update(b)
+        fast.update(b)
+    # gradients of the last update
+    grads = {"actor": {k: p.grad for k, p in ref.actor.named_parameters()},
+             "critic": {k: p.grad for k, p in ref.critic.named_parameters()}}
+    fg = fast._dump(fast.G, "actor"), fast._dump(fast.G, "critic")
+    for net, fgrad in zip(("actor", "critic"), fg):
+        for k, v in grads[net].items():
+            assert torch.allclose(fgrad[k], v, rtol=1e-5, atol=1e-9), (net, k)
+    # parameters, running statistics and targets after 4 updates
+    for target in (False, True):
+        st = fast.state_modules(target=target)
+        for net, mod in (("actor", ref.actor_t if target else ref.actor), ("critic", ref.critic_t if target else ref.critic)):
+            for k, v in mod.state_dict().items():
+                if k.endswith("num_batches_tracked"):
+                    continue
+                assert torch.allclose(st[net][k], v, rtol=1e-5, atol=1e-9), (target, net, k)
+
+
+def test_fast_update_equals_reference_float32():
+    cfg, ref, fast = _pair(2, 1, dtype=torch.float32)
+    gen = torch.Generator().manual_seed(2)
+    for _ in range(3):
+        b = _batch(gen, 2, 1, dtype=torch.float32)
+        ref.update(b)
+        fast.update(b)
+    st = fast.state_modules()
+    for k, v in ref.critic.state_dict().items():
+        if not k.endswith("num_batches_tracked"):
+            assert torch.allclose(st["critic"][k], v, atol=1e-5), k
+
+
+# --- target networks, soft update --------------------------------------------------------------
+
+def test_critic_target_uses_target_networks():
+    cfg, ref, fast = _pair(2, 1, gamma=0.9)
+    K = 7.0
+    with torch.no_grad():   # target critic ≡ K; the online critic differs
+        ref.critic_t.l3.weight.zero_()
+        ref.critic_t.l3.bias.fill_(K)
+        ref.critic.l3.bias.fill_(-3.0)
+        ref.actor_t.l3.bias.fill_(0.9)   # and the target actor differs from the online actor
+    fast.load_modules(ref.actor, ref.critic, ref.actor_t, ref.critic_t)
+    b = _batch(torch.Generator().manual_seed(4), 2, 1)
+    with torch.no_grad():
+        q = ref.critic(b.s, b.a, bn="batch")
+    expected_bias_grad = float((2 * (q - (b.r[:, 0] + cfg.gamma * K))).mean())
+    ref.update(b)
+    fast.update(b)
+    assert ref.critic.l3.bias.grad.item() == pytest.approx(expected_bias_grad, rel=1e-9)
+    assert fast.G["critic.l3.wt"][-1, 0].item() == pytest.approx(expected_bias_grad, rel=1e-9)
+
+
+def test_soft_update_moves_parameters_by_exactly_tau():
+    cfg, ref, fast = _pair(2, 1, tau=0.01, actor_lr=1e-2, critic_lr=1e-2)
+    before_t = fast.theta_t.clone()
+    fast.update(_batch(torch.Generator().manual_seed(5), 2, 1))
+    after, after_t = fast.theta, fast.theta_t
+    assert torch.allclose(after_t, before_t + cfg.tau * (after - before_t), rtol=0, atol=1e-14)
+    assert not torch.allclose(after, before_t)            # the online weights did move
+    # the reference's soft update, module by module
+    online = {k: v.clone() for k, v in ref.critic.state_dict().items()}
+    with torch.no_grad():
+        for p in ref.critic.parameters():
+            p.add_(1.0)
+    t_before = {k: v.clone() for k, v in ref.critic_t.state_dict().items()}
+    soft_update_(ref.critic_t, ref.critic, 0.25)
+    for k, v in ref.critic_t.state_dict().items():
+        if v.is_floating_point():
+            o = ref.critic.state_dict()[k]
+            assert torch.allclose(v, t_before[k] + 0.25 * (o - t_before[k]), atol=1e-14), k
+    del online
+
+
+# --- §8.5 replay filter, §8.6 learning switch, §8.7 noise -------------------------------------
+
+def test_replay_filter_drops_repeated_steady_state_tuples():
+    rm = ReplayMemory(100, 2, 1, torch.Generator().manual_seed(0), filter_tol=1e-6)
+    s = np.array([0.2, 0.2])
+    a = np.array([0.1])
+    assert rm.add(s, a, 1.0, s)            # first steady-state tuple is kept
+    assert not rm.add(s, a, 1.0, s)        # the same again: dropped
+    assert not rm.add(s + 1e-8, a, 1.0, s + 1e-8)
+    assert rm.add(s, a + 0.01, 1.0, s)     # a different action: kept
+    assert rm.add(s, a + 0.01, 0.0, s)     # a different reward: kept
+    moving = np.array([0.3, 0.2])
+    assert rm.add(s, a, -1.0, moving)      # not at steady state: kept ...
+    assert rm.add(s, a, -1.0, moving)      # ... even when repeated
+    assert len(rm) == 5 and rm.n_filtered == 2
+    off = ReplayMemory(100, 2, 1, torch.Generator().manual_seed(0), filter_tol=None)
+    assert off.add(s, a, 1.0, s) and off.add(s, a, 1.0, s)
+
+
+def test_learning_switch_turns_off_when_tracking_and_back_on():
+    eps = np.array([0.1])
+    sw = LearningSwitch(eps, window=10, off=0.5, on=3.0, min_steps=20)
+    ysp = np.array([2.0])
+    for _ in range(15):                                   # tracking, but fewer than min_steps
+        assert sw.update(np.array([2.01]), ysp)
+    for _ in range(4):
+        assert sw.update(np.array([2.01]), ysp)
+    assert not sw.update(np.array([2.01]), ysp)           # 20 learning steps, mean |e|/ε = 0.1 < 0.5
+    assert sw.toggles == [(20, False)]
+    for _ in range(3):                                    # a disturbance: mean rises ...
+        sw.update(np.array([2.5]), ysp)
+    assert not sw.learning                                # ... but not yet above 3ε on average
+    for _ in range(10):
+        sw.update(np.array([2.5]), ysp)
+    assert sw.learning and sw.toggles[-1][1] is True
+    # a large error from the start never turns learning off
+    sw2 = LearningSwitch(eps, window=5, off=0.5, on=3.0)
+    assert all(sw2.update(np.array([3.0]), ysp) for _ in range(50))
+
+
+def _short_plant_change(n: int = 400, change: int = 200):
+    case = plants.make_case("plant_change", seed=0)
+    return dataclasses.replace(case, segments=plants.cases.segments_from([[2.0]], n), d=np.zeros((n + 1, 0)),
+                               events=(plants.PlantChange(t=change, gain_factor=2.0),))
+
+
+def test_noise_and_learning_follow_the_switch():
+    case = _short_plant_change()
+    ctrl = make_controller("ddpg", case, profile="quick", seed=0, online_warmup_steps=40)
+    ctrl.prepare()
+    ctrl.reset()
+    m = Measurement(0, np.array([1.0]), np.array([2.0]), np.zeros(0), np.array([1.0]))
+    ctrl._warmup_left = 0
+    ctrl.switch.learning = False                          # learning stopped → no noise, no storing
+    u1, u2 = ctrl.act(m), ctrl.act(m)
+    assert np.array_equal(u1, u2) and np.allclose(u1, ctrl.policy(m.y, m.y_sp))
+    n_replay, n_upd = len(ctrl.agent.replay), ctrl.agent.updates
+    ctrl.observe(m._replace(t=1), np.clip(u2, 0, 100))
+    assert len(ctrl.agent.replay) == n_replay and ctrl.agent.updates == n_upd
+    ctrl.switch.learning = True                           # learning → noise on
+    assert not np.array_equal(ctrl.act(m), ctrl.act(m))
+
+
+# --- configuration ---------------------------------------------------------------------------
+
+def test_paper_profile_is_table1():
+    c = DDPGConfig("paper")
+    assert (c.batch_size, c.actor_lr, c.critic_lr, c.actor_weight_decay, c.critic_weight_decay, c.tau,
+            c.replay_size, c.noise_sigma, c.gamma, c.warmup_steps) == (32, 1e-4, 1e-4, 0.0, 1e-2, 1e-3, 100_000,
+                                                                    0.2, 0.99, 50_000)
+    assert tuple(c.hidden) == (400, 300)
+    assert DDPGConfig() == c
+
+
+def test_profiles_and_overrides():
+    q = DDPGConfig("quick", seed=3, train_steps=123)
+    assert q.profile == "quick" and q.seed == 3 and q.train_steps == 123 and q.warmup_steps < 50_000
+    with pytest.raises(ValueError, match="unknown DDPG profile"):
+        DDPGConfig("fastest")
+    with pytest.raises(ValueError, match="unknown"):
+        make_controller("ddpg", "siso", profile="quick", learning_rate=1.0)
+    with pytest.raises(ValueError, match="tau"):
+        DDPGConfig(tau=0.0)
+    ctrl = make_controller("ddpg", "plant_change", profile="quick", variant="pretrained")
+    assert isinstance(ctrl, DDPGController) and ctrl.config.variant == "pretrained" and ctrl.learns_online
+    assert DDPGPretrainedController.config_class().variant == "pretrained"
+    with pytest.raises(ValueError, match="plant_change"):
+        make_controller("ddpg", "siso", variant="pretrained")
+    assert not make_controller("ddpg", "siso", profile="quick").learns_online
+
+
+# --- acting: numpy policy == torch policy, reproducibility -----------------------------------
+
+def test_numpy_policy_matches_torch_policy():
+    cfg = DDPGConfig(seed=0)
+    case = plants.make_case("hvac")
+    sc = Scaling.for_plant(case.plant, include_disturbances=True)
+    fast = FastDDPG(sc.ns, sc.nu, cfg, torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(20):                                   # move running statistics away from (0, 1)
+        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    pol = NumpyPolicy(fast.folded_actor(), sc)
+    y, ysp, d = np.array([31.0]), np.array([33.0]), np.array([0.7, 75.0, 6.0])
+    z = fast.policy(torch.as_tensor(sc.state(y, ysp, d), dtype=torch.float32)[None])[0].numpy()
+    assert np.allclose(pol(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+
+
+def test_training_is_reproducible():
+    kw = dict(profile="quick", seed=5, train_steps=400, warmup_steps=100)
+    a, b = make_controller("ddpg", "siso", **kw), make_controller("ddpg", "siso", **kw)
+    ia, ib = a.prepare(), b.prepare()
+    assert [e["return"] for e in ia["learning_curve"]] == [e["return"] for e in ib["learning_curve"]]
+    assert torch.equal(a.agent.learner.theta, b.agent.learner.theta)
+    c = make_controller("ddpg", "siso", **{**kw, "seed": 6})
+    c.prepare()
+    assert not torch.equal(a.agent.learner.theta, c.agent.learner.theta)
+
+
+# --- checkpoints -----------------------------------------------------------------------------
+
+def test_checkpoint_round_trip_and_errors(tmp_path):
+    path = str(tmp_path / "siso.pt")
+    kw = dict(profile="quick", seed=1, train_steps=300, warmup_steps=100)
+    a = make_controller("ddpg", "siso", save_checkpoint=path, **kw)
+    info = a.prepare()
+    b = make_controller("ddpg", "siso", checkpoint=path, **kw)
+    info_b = b.prepare()
+    assert info_b["loaded_checkpoint"] == path and info_b["train_steps"] == info["train_steps"]
+    assert torch.equal(a.agent.learner.theta, b.agent.learner.theta)
+    m = Measurement(0, np.array([3.0]), np.array([5.0]), np.zeros(0), np.array([3.0]))
+    a.reset(), b.reset()
+    assert np.array_equal(a.act(m), b.act(m))
+    # mismatched case
+    with pytest.raises(ValueError, match="trained on case 'siso'"):
+        make_controller("ddpg", "mimo", checkpoint=path, **kw).prepare()
+    # corrupt and truncated files, a foreign torch file, a missing file
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(ValueError, match="corrupt"):
+        make_controller("ddpg", "siso", checkpoint=str(bad), **kw).prepare()
+    trunc = tmp_path / "trunc.pt"
+    trunc.write_bytes(open(path, "rb").read()[:200])
+    with pytest.raises(ValueError, match="corrupt"):
+        make_controller("ddpg", "siso", checkpoint=str(trunc), **kw).prepare()
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(ValueError, match="not a DDPG checkpoint"):
+        load_checkpoint(str(foreign), case="siso", ns=2, nu=1, hidden=(400, 300))
+    with pytest.raises(ValueError, match="does not exist"):
+        make_controller("ddpg", "siso", checkpoint=str(tmp_path / "none.pt"), **kw).prepare()
+    with pytest.raises(ValueError, match="state/action sizes"):
+        load_checkpoint(path, case="siso", ns=5, nu=1, hidden=(400, 300))
+
+
+# --- closed loop through the bench's runner ---------------------------------------------------
+
+@pytest.mark.parametrize("case_name", ["siso", "mimo", "hvac"])
+def test_quick_profile_trains_and_evaluates(case_name):
+    case = plants.make_case(case_name, seed=0)
+    ctrl = make_controller("ddpg", case, profile="quick", seed=0)
+    info = ctrl.prepare()
+    assert info["train_steps"] == ctrl.config.train_steps and info["updates"] > 0
+    assert info["learning_curve"] and {"return", "mean_abs_e", "step"} <= set(info["learning_curve"][0])
+    import json
+    json.dumps(info)                                      # JSON-serialisable for the run record
+    traj = run_closed_loop(case, ctrl, seed=0)
+    m = compute_metrics(traj)
+    assert np.all(np.isfinite(traj.y)) and np.isfinite(m["iae_norm"]) and m["act_us_median"] > 0
+
+
+@pytest.mark.parametrize("variant", ["online", "pretrained"])
+def test_plant_change_online_learning_runs(variant):
+    case = _short_plant_change()
+    ctrl = make_controller("ddpg", case, profile="quick", seed=0, variant=variant, train_steps=400,
+                           online_warmup_steps=50)
+    info = ctrl.prepare()
+    assert (info["train_steps"] == 0) == (variant == "online")
+    traj = run_closed_loop(case, ctrl, seed=0)
+    assert np.all(np.isfinite(traj.y)) and np.any(traj.learn_ns > 0)
+    st = ctrl.stats()
+    assert st["online_updates"] > 0
+    m = compute_metrics(traj)
+    assert "t_learn" in m and "t_recover" in m
