@@ -189,6 +189,22 @@ def test_learning_switch_turns_off_when_tracking_and_back_on():
     assert all(sw2.update(np.array([3.0]), ysp) for _ in range(50))
 
 
+def test_learning_switch_statistics_mean_vs_abs():
+    """"mean" (running mean of the output against the setpoint) lets zero-mean exploration noise
+    average out; "abs" (running mean of |e|) does not."""
+    eps, ysp = np.array([0.1]), np.array([2.0])
+    noisy = ysp + 0.15 * np.array([1.0, -1.0] * 50)           # |e| = 1.5ε every step, mean e = 0
+    sw_mean = LearningSwitch(eps, window=20, off=0.5, on=3.0, statistic="mean")
+    sw_abs = LearningSwitch(eps, window=20, off=0.5, on=3.0, statistic="abs")
+    for y in noisy:
+        sw_mean.update(np.array([y]), ysp)
+        sw_abs.update(np.array([y]), ysp)
+    assert not sw_mean.learning and sw_abs.learning
+    assert sw_mean.toggles[0] == (20, False)
+    with pytest.raises(ValueError, match="statistic"):
+        LearningSwitch(eps, 10, 0.5, 3.0, statistic="median")
+
+
 def _short_plant_change(n: int = 400, change: int = 200):
     case = plants.make_case("plant_change", seed=0)
     return dataclasses.replace(case, segments=plants.cases.segments_from([[2.0]], n), d=np.zeros((n + 1, 0)),
@@ -251,9 +267,11 @@ def test_numpy_policy_matches_torch_policy():
     for _ in range(20):                                   # move running statistics away from (0, 1)
         fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
     pol = NumpyPolicy(fast.folded_actor(), sc)
+    pol_fast = NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)
     y, ysp, d = np.array([31.0]), np.array([33.0]), np.array([0.7, 75.0, 6.0])
     z = fast.policy(torch.as_tensor(sc.state(y, ysp, d), dtype=torch.float32)[None])[0].numpy()
     assert np.allclose(pol(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+    assert np.allclose(pol_fast(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
 
 
 def test_training_is_reproducible():
@@ -317,6 +335,20 @@ def test_quick_profile_trains_and_evaluates(case_name):
     traj = run_closed_loop(case, ctrl, seed=0)
     m = compute_metrics(traj)
     assert np.all(np.isfinite(traj.y)) and np.isfinite(m["iae_norm"]) and m["act_us_median"] > 0
+
+
+def test_pretrained_variant_fresh_replay(tmp_path):
+    path = str(tmp_path / "siso.pt")
+    make_controller("ddpg", "siso", profile="quick", seed=0, train_steps=300, warmup_steps=100,
+                    save_checkpoint=path).prepare()
+    case = _short_plant_change()
+    for fresh in (False, True):
+        ctrl = make_controller("ddpg", case, profile="quick", seed=0, variant="pretrained", checkpoint=path,
+                               online_fresh_replay=fresh)
+        ctrl.prepare()
+        assert len(ctrl.agent.replay) == 300                  # the siso transitions came with the checkpoint
+        ctrl.reset()
+        assert len(ctrl.agent.replay) == (0 if fresh else 300)
 
 
 @pytest.mark.parametrize("variant", ["online", "pretrained"])

@@ -95,46 +95,69 @@ class LearningSwitch:
     "Once the system tracks the setpoint and has reached a steady state, the learning … can be
     stopped … once the learning is stopped, the … samples are not added to replay memory.  This
     can be attained by comparing the running mean of the output and the setpoint, if the
-    difference is less than a negligible amount".  Here: ``e[t] = max_i |y_i − y_sp,i| / ε_i``;
-    ``m`` = mean of ``e`` over the last ``window`` steps.  Learning turns off when the window is
-    full, at least ``min_steps`` learning steps have passed and ``m < off``; it turns back on
-    (a plant change, a new setpoint) when ``m > on`` (``off < on``: hysteresis)."""
+    difference is less than a negligible amount".  Over the last ``window`` steps:
+
+    * ``statistic="mean"`` (the paper's wording): ``m_off = max_i |mean(y_i) − y_sp,i| / ε_i``,
+      the running mean of the output against the setpoint — exploration noise averages out;
+    * ``statistic="abs"``: ``m_off = mean(max_i |y_i − y_sp,i| / ε_i)``, the running mean of the
+      absolute error (stricter: with noise on, it stays above the noise level).
+
+    Learning turns off when the window is full, at least ``min_steps`` learning steps have passed,
+    ``m_off < off`` and the on-condition below does not hold (no flicker).  It turns back on (a plant change, a new setpoint) when the running mean
+    absolute error ``mean(max_i |e_i|/ε_i) > on`` — with the noise off that is the policy's own
+    tracking error.  ``off < on`` gives hysteresis."""
 
     def __init__(self, eps: np.ndarray, window: int, off: float, on: float, min_steps: int = 0,
-                 enabled: bool = True) -> None:
+                 enabled: bool = True, statistic: str = "mean") -> None:
+        if statistic not in ("mean", "abs"):
+            raise ValueError(f"switch statistic {statistic!r} is unknown; allowed: ['abs', 'mean']")
         self.eps = np.asarray(eps, dtype=float)
-        self.window, self.off, self.on, self.min_steps, self.enabled = int(window), float(off), float(on), int(min_steps), enabled
+        self.window, self.off, self.on, self.min_steps = int(window), float(off), float(on), int(min_steps)
+        self.enabled, self.statistic = enabled, statistic
         self.reset()
 
     def reset(self) -> None:
         self.learning = True
-        self._e: collections.deque[float] = collections.deque(maxlen=self.window)
-        self._sum = 0.0
+        self._abs: collections.deque[float] = collections.deque(maxlen=self.window)
+        self._sgn: collections.deque[np.ndarray] = collections.deque(maxlen=self.window)
+        self._sum_abs = 0.0
+        self._sum_sgn = np.zeros_like(self.eps)
         self.steps_learning = 0
         self.toggles: list[tuple[int, bool]] = []
         self._t = 0
 
     @property
-    def running_mean(self) -> float:
-        return self._sum / len(self._e) if self._e else float("inf")
+    def mean_abs(self) -> float:
+        """Running mean of ``max_i |e_i|/ε_i``."""
+        return self._sum_abs / len(self._abs) if self._abs else float("inf")
+
+    @property
+    def mean_signed(self) -> float:
+        """``max_i |running mean of e_i| / ε_i``."""
+        return float(np.max(np.abs(self._sum_sgn) / len(self._sgn))) if self._sgn else float("inf")
 
     def update(self, y: np.ndarray, y_sp: np.ndarray) -> bool:
         """Feed one measurement; returns whether learning is on for the next step."""
-        e = float(np.max(np.abs(np.asarray(y) - np.asarray(y_sp)) / self.eps))
-        if len(self._e) == self.window:
-            self._sum -= self._e[0]
-        self._e.append(e)
-        self._sum += e
+        e = (np.asarray(y, dtype=float) - np.asarray(y_sp, dtype=float)) / self.eps
+        a = float(np.max(np.abs(e)))
+        if len(self._abs) == self.window:
+            self._sum_abs -= self._abs[0]
+            self._sum_sgn = self._sum_sgn - self._sgn[0]
+        self._abs.append(a)
+        self._sgn.append(e)
+        self._sum_abs += a
+        self._sum_sgn = self._sum_sgn + e
         self._t += 1
         if self.learning:
             self.steps_learning += 1
         if not self.enabled:
             return self.learning
-        m = self.running_mean
-        if self.learning and len(self._e) == self.window and self.steps_learning >= self.min_steps and m < self.off:
+        m_off = self.mean_signed if self.statistic == "mean" else self.mean_abs
+        if (self.learning and len(self._abs) == self.window and self.steps_learning >= self.min_steps
+                and m_off < self.off and self.mean_abs <= self.on):
             self.learning = False
             self.toggles.append((self._t, False))
-        elif not self.learning and m > self.on:
+        elif not self.learning and self.mean_abs > self.on:
             self.learning = True
             self.toggles.append((self._t, True))
         return self.learning
@@ -145,18 +168,24 @@ class NumpyPolicy:
     the action scaling folded into three affine layers, evaluated in numpy float32:
     ``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3`` with ``x = ⟨y, y_sp[, d]⟩`` in physical units."""
 
-    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], scaling: Scaling) -> None:
-        (W1, b1), (W2, b2), (W3, b3) = layers           # (out, in) matrices, float64
-        # input: s = (x − c)/h  →  W1 s = (W1/h) x − (W1/h) c
-        W1x = W1 / scaling.s_half[None, :]
-        b1x = b1 - W1x @ scaling.s_centre
-        # output: u = u_mid + u_half·z
-        W3u = W3 * scaling.u_half[:, None]
-        b3u = scaling.u_mid + scaling.u_half * b3
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], scaling: Scaling, folded: bool = False) -> None:
+        """``layers``: the eval-mode actor as ``[(W, b)] × 3`` with ``W`` as (out, in), float64
+        (``networks.fold_actor``); or, with ``folded=True``, already in physical units with ``W``
+        as (in, out) float32 (``FastDDPG.fold_numpy``)."""
         f32 = np.float32
-        self.W1, self.b1 = np.ascontiguousarray(W1x.T, f32), b1x.astype(f32)
-        self.W2, self.b2 = np.ascontiguousarray(W2.T, f32), b2.astype(f32)
-        self.W3, self.b3 = np.ascontiguousarray(W3u.T, f32), b3u.astype(f32)
+        if folded:
+            (self.W1, self.b1), (self.W2, self.b2), (self.W3, self.b3) = layers
+        else:
+            (W1, b1), (W2, b2), (W3, b3) = layers
+            # input: s = (x − c)/h  →  W1 s = (W1/h) x − (W1/h) c
+            W1x = W1 / scaling.s_half[None, :]
+            b1x = b1 - W1x @ scaling.s_centre
+            # output: u = u_mid + u_half·z
+            W3u = W3 * scaling.u_half[:, None]
+            b3u = scaling.u_mid + scaling.u_half * b3
+            self.W1, self.b1 = np.ascontiguousarray(W1x.T, f32), b1x.astype(f32)
+            self.W2, self.b2 = np.ascontiguousarray(W2.T, f32), b2.astype(f32)
+            self.W3, self.b3 = np.ascontiguousarray(W3u.T, f32), b3u.astype(f32)
         self.nd = scaling.nd
         self._x = np.empty(scaling.ns, dtype=f32)
         self._ny = scaling.ny
@@ -219,7 +248,7 @@ class DDPGAgent:
 
     def numpy_policy(self) -> NumpyPolicy:
         if isinstance(self.learner, FastDDPG):
-            layers = self.learner.folded_actor()
+            return NumpyPolicy(self.learner.fold_numpy(self.scaling), self.scaling, folded=True)
         else:
             from .networks import fold_actor
             sd = {k: v.detach() for k, v in self.learner.actor.state_dict().items()}

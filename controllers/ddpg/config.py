@@ -74,9 +74,11 @@ class DDPGConfig:
     replay_filter: bool = True        # §8.5: do not store repeated steady-state tuples
     filter_tol: float = 1e-4          # ours: "repeated" = every normalised entry within this of the last stored
     learning_switch: bool = True      # §8.6: stop learning (and storing, §8.7 noise) once tracking
-    switch_window: int = 100          # ours: window [steps] of the running mean of y − y_sp
-    switch_off: float = 0.5           # ours: learning off when |running mean(y) − y_sp| < switch_off·ε
-    switch_on: float = 3.0            # ours: learning back on when |running mean(y) − y_sp| > switch_on·ε
+    switch_statistic: str = "mean"    # §8.6 "running mean of the output and the setpoint": "mean" = |mean(y) − y_sp|,
+                                      #   "abs" = mean |y − y_sp| (see agent.LearningSwitch)
+    switch_window: int = 100          # ours: window [steps] of the running means
+    switch_off: float = 0.5           # ours: learning off when the statistic < switch_off·ε
+    switch_on: float = 3.0            # ours: learning back on when mean |y − y_sp| > switch_on·ε
     switch_min_steps: int = 200       # ours: learning steps before the switch may turn learning off
 
     # --- online learning (plant_change, paper case 4) -------------------------------------------
@@ -84,6 +86,7 @@ class DDPGConfig:
     online_updates_per_step: int = 1  # Alg. 1: one update per plant step
     online_noise_sigma: float | None = None  # None → noise_sigma
     pretrain_steps: int | None = None  # "pretrained" variant: siso training steps (None → train_steps)
+    online_fresh_replay: bool = False  # "pretrained": start the online run with an empty replay memory (ours)
 
     # --- bookkeeping -------------------------------------------------------------------------
     checkpoint: str | None = None     # load this checkpoint instead of training (prepare())
@@ -138,6 +141,8 @@ class DDPGConfig:
             raise ValueError(f"noise_sigma and noise_theta must be ≥ 0, got {self.noise_sigma}, {self.noise_theta}")
         if len(self.hidden) != 2 or any(int(h) < 1 for h in self.hidden):
             raise ValueError(f"hidden must be two positive layer sizes, got {self.hidden!r}")
+        if self.switch_statistic not in ("mean", "abs"):
+            raise ValueError(f"switch_statistic={self.switch_statistic!r} is unknown; allowed: ['abs', 'mean']")
         if not self.switch_off < self.switch_on:
             raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
 

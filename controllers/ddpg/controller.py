@@ -110,15 +110,18 @@ class DDPGController(Controller):
         if self.agent is None:
             raise RuntimeError("DDPGController.prepare() must run before reset()/act()")
         cfg = self.config
-        self._pending: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._pending: Measurement | None = None
         if self.online:
             self.switch = LearningSwitch(self.case.eps, cfg.switch_window, cfg.switch_off, cfg.switch_on,
-                                         cfg.switch_min_steps, enabled=cfg.learning_switch)
+                                         cfg.switch_min_steps, enabled=cfg.learning_switch,
+                                         statistic=cfg.switch_statistic)
             self.agent.noise.reset()
             sigma = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
             self.agent.noise.sigma = sigma
             self._t_online = 0
             self._warmup_left = cfg.online_warmup_steps if cfg.variant == "online" else 0
+            if cfg.variant == "pretrained" and cfg.online_fresh_replay:
+                self.agent.replay.clear()
             self._online_updates = 0
             self._online_stored = 0
             self._learn_s = 0.0
@@ -128,14 +131,13 @@ class DDPGController(Controller):
         if not self.online:
             return self.policy(m.y, m.y_sp, m.d if self.scaling.nd else None)
         sc = self.scaling
-        s = sc.state(m.y, m.y_sp, m.d if sc.nd else None)
         if self._warmup_left > 0:
             u = sc.to_phys(self.agent.random_z())
         else:
             u = self.policy(m.y, m.y_sp, m.d if sc.nd else None)
             if self.switch.learning:                                   # §8.7: noise only while learning
                 u = u + sc.u_half * self.agent.noise.sample()
-        self._pending = (s, np.asarray(m.y, float).copy(), np.asarray(m.y_sp, float).copy())
+        self._pending = m                                              # the transition is formed in observe()
         return u
 
     def observe(self, m_next: Measurement, u_applied: np.ndarray) -> None:
@@ -143,7 +145,9 @@ class DDPGController(Controller):
             return
         t0 = time.perf_counter()
         cfg, sc, agent = self.config, self.scaling, self.agent
-        s, y, y_sp = self._pending
+        m = self._pending
+        y, y_sp = np.asarray(m.y, dtype=float), np.asarray(m.y_sp, dtype=float)
+        s = sc.state(y, y_sp, m.d if sc.nd else None)
         # s' keeps the setpoint of s (Alg. 1 line 10: s' ← ⟨y_{t+1}, y_set⟩)
         s2 = sc.state(m_next.y, y_sp, m_next.d if sc.nd else None)
         r = self._reward(y, m_next.y, y_sp, self.case.eps, cfg.reward_c)   # eq. 17 / 18

@@ -90,6 +90,9 @@ def adam_step_(p: torch.Tensor, g: torch.Tensor, m: torch.Tensor, v: torch.Tenso
 class FastDDPG:
     """Actor, critic and targets in flat tensors with a hand-written update (see module doc)."""
 
+    #: soft-update each network's target right after its Adam step (same result, data still in cache)
+    split_soft_update = True
+
     def __init__(self, ns: int, nu: int, cfg, generator: torch.Generator, dtype: torch.dtype = torch.float32) -> None:
         self.cfg, self.ns, self.nu, self.dtype = cfg, ns, nu, dtype
         h1, h2 = (int(h) for h in cfg.hidden)
@@ -106,7 +109,8 @@ class FastDDPG:
         self.P = _views(self.theta, self.layout)
         self.T = _views(self.theta_t, self.layout)
         self.G = _views(self.grad, self.layout)
-        self._slices = {"actor": slice(0, self.n_actor), "critic": slice(self.n_actor, n_params)}
+        self._slices = {"actor": slice(0, self.n_actor), "critic": slice(self.n_actor, n_params),
+                        "buffers": slice(n_params, n_total)}
         self._buf_B = -1
         # initialise exactly as the reference does (same generator draws)
         kw = dict(hidden=(h1, h2), bn_momentum=cfg.bn_momentum, bn_eps=cfg.bn_eps)
@@ -199,6 +203,28 @@ class FastDDPG:
         st = self.state_modules()["actor"]
         return [(W.double().numpy(), b.double().numpy()) for W, b in fold_actor(st, self.cfg.bn_eps)]
 
+    def fold_numpy(self, scaling) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The online actor in eval mode, batch norm, input normalisation and action scaling
+        folded in: ``[(W, b)] × 3`` with ``W`` as (in, out), float32 numpy, physical units
+        (``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3``); same maths as ``networks.fold_actor``."""
+        with torch.no_grad():
+            P, eps, h2 = self.P, self.cfg.bn_eps, self.h2
+            f = torch.float32
+            sc, sh = torch.as_tensor(scaling.s_centre, dtype=f), torch.as_tensor(scaling.s_half, dtype=f)
+            um, uh = torch.as_tensor(scaling.u_mid, dtype=f), torch.as_tensor(scaling.u_half, dtype=f)
+            out = []
+            W = P["actor.l1.wt"].to(f) / sh[:, None]                    # s = (x − c)/h
+            for i, Wt in ((1, W), (2, P["actor.l2.wt"].to(f))):
+                k = P[f"actor.bn{i}.weight"].to(f) * (P[f"actor.bn{i}.running_var"].to(f) + eps).rsqrt()
+                b = P[f"actor.bn{i}.bias"].to(f) - P[f"actor.bn{i}.running_mean"].to(f) * k
+                Wk = Wt * k
+                if i == 1:
+                    b = b - sc @ Wk
+                out.append((Wk.numpy(), b.numpy()))
+            W3 = P["actor.l3.wt"].to(f)
+            out.append(((W3[:h2] * uh).numpy(), (um + uh * W3[h2]).numpy()))
+            return out
+
     # --- building blocks ----------------------------------------------------------------------
     def _bn(self, x: torch.Tensor, V: dict[str, torch.Tensor], pre: str, mode: str):
         """Batch norm in ``networks.batch_norm``'s modes with the fused kernel; returns
@@ -264,6 +290,9 @@ class FastDDPG:
         dz1 = self._bn_backward(dg1, z1, "critic.bn1", bn, buf["dz1"])
         torch.mm(s.t(), dz1, out=G["critic.l1.wt"])
         self._adam("critic", cfg.critic_lr, cfg.critic_weight_decay)
+        if self.split_soft_update:  # the critic's target, while its parameters are in cache (step 4)
+            sl = self._slices["critic"]
+            self.theta_t[sl].lerp_(self.theta[sl], cfg.tau)
 
         # 3. actor: p = μ(s) ("train"); ∇_p = ∂Q(s, p)/∂p with the updated critic ("batch");
         #    eq. 21; ascent on Q (eq. 20, Alg. 1 lines 17–19)
@@ -292,7 +321,13 @@ class FastDDPG:
         self._adam("actor", cfg.actor_lr, cfg.actor_weight_decay)
 
         # 4. targets θ' ← τθ + (1 − τ)θ' — weights and running statistics (Alg. 1 lines 21–24)
-        self.theta_t.lerp_(self.theta, cfg.tau)
+        if self.split_soft_update:  # critic part already done after its Adam step (cache-hot); same numbers
+            sl = self._slices["actor"]
+            self.theta_t[sl].lerp_(self.theta[sl], cfg.tau)
+            sl = self._slices["buffers"]
+            self.theta_t[sl].lerp_(self.theta[sl], cfg.tau)
+        else:
+            self.theta_t.lerp_(self.theta, cfg.tau)
         self.updates += 1
 
     def _adam(self, net: str, lr: float, weight_decay: float) -> None:

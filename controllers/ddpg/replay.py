@@ -35,6 +35,11 @@ class ReplayMemory:
         self.n_filtered = 0
         self._last: np.ndarray | None = None
 
+    def clear(self) -> None:
+        """Forget every stored transition (counters too)."""
+        self.size = self.pos = self.n_added = self.n_filtered = 0
+        self._last = None
+
     def __len__(self) -> int:
         return self.size
 
