@@ -351,6 +351,22 @@ def test_pretrained_variant_fresh_replay(tmp_path):
         assert len(ctrl.agent.replay) == (0 if fresh else 300)
 
 
+def test_cache_dir_reuses_training(tmp_path):
+    kw = dict(profile="quick", seed=2, train_steps=300, warmup_steps=100, cache_dir=str(tmp_path))
+    a = make_controller("ddpg", "siso", **kw)
+    ia = a.prepare()
+    assert "loaded_checkpoint" not in ia and len(list(tmp_path.glob("*.pt"))) == 1
+    b = make_controller("ddpg", "siso", **kw)                              # a re-run loads it
+    assert b.prepare()["loaded_checkpoint"].startswith(str(tmp_path))
+    assert torch.equal(a.agent.learner.theta, b.agent.learner.theta)
+    pre = make_controller("ddpg", _short_plant_change(), variant="pretrained", online_updates_per_step=2, **kw)
+    ip = pre.prepare()                                                     # the pretrained variant too
+    assert ip["loaded_checkpoint"] == b.train_info["loaded_checkpoint"]
+    assert [e["return"] for e in ip["learning_curve"]] == [e["return"] for e in ia["learning_curve"]]
+    c = make_controller("ddpg", "siso", **{**kw, "critic_lr": 2e-4})       # a training-relevant change retrains
+    assert "loaded_checkpoint" not in c.prepare()
+
+
 @pytest.mark.parametrize("variant", ["online", "pretrained"])
 def test_plant_change_online_learning_runs(variant):
     case = _short_plant_change()

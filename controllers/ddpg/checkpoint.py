@@ -18,9 +18,11 @@ VERSION = 1
 
 
 def save_checkpoint(path: str, *, agent_state: dict, config: dict, case: str, scaling: dict,
-                    info: dict | None = None) -> None:
+                    info: dict | None = None, learning_curve: list | None = None) -> None:
+    """Write ``agent_state`` (networks, Adam, replay), the configuration, the case trained on,
+    the scaling and the training record (``info``, ``learning_curve``) to ``path``."""
     payload = {"format": FORMAT, "version": VERSION, "case": case, "config": config, "scaling": scaling,
-               "agent": agent_state, "info": info or {}}
+               "agent": agent_state, "info": info or {}, "learning_curve": learning_curve or []}
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     tmp = f"{path}.tmp.{os.getpid()}"

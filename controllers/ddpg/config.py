@@ -90,6 +90,9 @@ class DDPGConfig:
 
     # --- bookkeeping -------------------------------------------------------------------------
     checkpoint: str | None = None     # load this checkpoint instead of training (prepare())
+    cache_dir: str | None = None      # reuse/save trained agents here, keyed by case, seed and every
+                                      #   training-relevant field (a re-run, or the pretrained variant
+                                      #   after the siso run, then loads instead of training again)
     save_checkpoint: str | None = None  # write a checkpoint here after training
     max_train_seconds: float | None = None  # optional wall-clock cap (breaks exact reproducibility)
     validate_every: int = 0           # diagnostics: every N steps, deterministic policy on 10 fresh
@@ -146,6 +149,21 @@ class DDPGConfig:
         if not self.switch_off < self.switch_on:
             raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
 
+    #: fields that do not change what offline training produces (excluded from ``training_key``)
+    NOT_TRAINING = frozenset({"profile", "variant", "checkpoint", "save_checkpoint", "cache_dir", "validate_every",
+                              "max_train_seconds", "online_warmup_steps", "online_updates_per_step",
+                              "online_noise_sigma", "online_fresh_replay", "pretrain_steps", "learning_switch",
+                              "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps"})
+
+    def training_key(self, case: str, steps: int) -> str:
+        """A file-name-safe key for the agent offline training produces on ``case`` in ``steps``."""
+        import hashlib
+        import json
+        d = {k: v for k, v in self.to_dict().items() if k not in self.NOT_TRAINING}
+        d["train_steps"] = steps
+        h = hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:12]
+        return f"ddpg_{case}_seed{self.seed}_{h}"
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["hidden"] = list(self.hidden)
@@ -154,19 +172,31 @@ class DDPGConfig:
 
 #: The profiles.  ``paper`` is Table 1 (the dataclass defaults) unchanged.
 #:
-#: ``standard`` — a budget that trains every case within the benchmark's time (≈ 2 min per case
-#: and seed on one thread).  Changes from Table 1 / the paper defaults, all of them budgets:
-#:   * ``warmup_steps`` 50 000 → 5 000 random-action steps before the first update;
-#:   * ``train_steps`` 300 000 → 100 000 env steps in total (incl. the warm-up).
-#: (All other Table 1 values — n = 32, Adam 1e−4/1e−4, L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
-#: γ = 0.99 — and the §5 networks are kept.)
+#: ``standard`` — a budget that trains each (case, seed) in ≈ 2–2.5 min on one thread.  Every
+#: change from Table 1 / the paper defaults:
+#:   * ``warmup_steps`` 50 000 → 5 000 random-action steps before the first update (budget);
+#:   * ``train_steps`` 300 000 → 60 000 env steps in total, warm-up included (budget; the paper
+#:     gives no number of episodes);
+#:   * plant_change online learning: ``online_updates_per_step`` 1 → 5 minibatch updates per plant
+#:     step (budget: 6000 s of plant time); ``online_noise_sigma`` 0.2 → 0.05 (with 0.2 the
+#:     exploration alone moves the moisture by ≈ ±0.7 %, 7ε, so the §8.6 switch can never see
+#:     tracking); the pretrained variant starts the online run with an empty replay memory
+#:     (``online_fresh_replay``; with the 60 000 siso transitions kept, 3000 s of new-plant data
+#:     are 5 % of the memory and the agent does not re-learn);
+#:   * hvac (``CASE_PROFILES``): reward eq. 17 instead of eq. 18, and the measured disturbances
+#:     in the state (§8.4) — on the training-episode validation the polar reward did not learn.
+#: All other Table 1 values — n = 32, Adam 1e−4/1e−4, L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
+#: γ = 0.99 — and the §5 networks are kept.
 #:
-#: ``quick`` — seconds, for CI and smoke tests; not expected to learn: small budget only.
+#: ``quick`` — seconds, for CI and smoke tests; small budgets only, not expected to learn.
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {},
     "standard": {
         "warmup_steps": 5_000,
-        "train_steps": 100_000,
+        "train_steps": 60_000,
+        "online_updates_per_step": 5,
+        "online_noise_sigma": 0.05,
+        "online_fresh_replay": True,
     },
     "quick": {
         "warmup_steps": 200,
@@ -176,10 +206,14 @@ PROFILES: dict[str, dict[str, Any]] = {
 }
 
 #: Per-case adjustments a profile makes on top of ``PROFILES`` (applied by the controller, unless
-#: the user passed the field explicitly).  Empty unless a case needs one; each entry says why.
+#: the caller passed the field explicitly).  Each entry says why.
 CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {},
-    "standard": {},
+    "standard": {
+        # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
+        # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors
+        "hvac": {"reward": "linear", "include_disturbances": True},
+    },
     "quick": {},
 }
 

@@ -14,6 +14,7 @@
 """
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -73,31 +74,37 @@ class DDPGController(Controller):
         info: dict[str, Any] = {"profile": cfg.profile, "variant": cfg.variant if self.online else "offline",
                                 "reward": self.reward_name, "changes_from_table1": {
                                     k: list(v) for k, v in profile_changes(cfg.profile, self.case.name).items()}}
-        if cfg.checkpoint:
-            payload = load_checkpoint(cfg.checkpoint, case=self._train_case_name(), ns=self.scaling.ns,
+        steps = cfg.pretrain_steps if (self.online and cfg.pretrain_steps is not None) else cfg.train_steps
+        cached = None
+        if cfg.cache_dir and not (self.online and cfg.variant == "online"):
+            cached = os.path.join(cfg.cache_dir, cfg.training_key(self._train_case_name(), steps) + ".pt")
+        checkpoint = cfg.checkpoint or (cached if cached and os.path.isfile(cached) else None)
+        if checkpoint:
+            payload = load_checkpoint(checkpoint, case=self._train_case_name(), ns=self.scaling.ns,
                                       nu=self.scaling.nu, hidden=tuple(cfg.hidden))
             try:
                 self.agent.load_state_dict(payload["agent"])
             except (KeyError, TypeError) as exc:
-                raise ValueError(f"DDPG checkpoint {cfg.checkpoint!r} is incomplete: missing {exc}") from exc
+                raise ValueError(f"DDPG checkpoint {checkpoint!r} is incomplete: missing {exc}") from exc
             result = dict(payload.get("info", {}))
-            result["loaded_checkpoint"] = cfg.checkpoint
+            result["learning_curve"] = payload.get("learning_curve", [])
+            result["loaded_checkpoint"] = checkpoint
         elif self.online and cfg.variant == "online":
             result = {"train_steps": 0, "train_s": 0.0, "updates": 0, "episodes": 0, "learning_curve": [],
                       "online_warmup_steps": cfg.online_warmup_steps}
         else:
             import plants
             train_case = plants.make_case(self._train_case_name(), seed=self.case.seed)
-            steps = cfg.pretrain_steps if (self.online and cfg.pretrain_steps is not None) else cfg.train_steps
             reward = self.reward_name if not self.online else (cfg.reward or train_case.reward)
             result = train_offline(self.agent, train_case, cfg, reward, steps=steps, progress=progress,
                                    validate_every=cfg.validate_every, desc=f"ddpg {self.case.name} seed {cfg.seed}")
             if self.online:
                 result["pretrained_on"] = train_case.name
-        if cfg.save_checkpoint:
-            save_checkpoint(cfg.save_checkpoint, agent_state=self.agent.state_dict(), config=cfg.to_dict(),
+        for path in {p for p in (cfg.save_checkpoint, cached if cached and not checkpoint else None) if p}:
+            save_checkpoint(path, agent_state=self.agent.state_dict(), config=cfg.to_dict(),
                             case=self._train_case_name(), scaling=self.scaling.to_dict(),
-                            info={k: v for k, v in result.items() if k != "learning_curve"})
+                            info={k: v for k, v in result.items() if k not in ("learning_curve", "loaded_checkpoint")},
+                            learning_curve=result.get("learning_curve", []))
         self.policy = self.agent.numpy_policy()
         self.train_info = {**info, **result}
         return self.train_info

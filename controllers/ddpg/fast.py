@@ -1,27 +1,29 @@
 """The same DDPG update as ``networks.ReferenceDDPG.update``, hand-written for speed.
 
-Why: a plain autograd update of the 400–300 networks costs ≈ 4–6 ms on this CPU; the nine
-matrix products it needs take ≈ 0.5–0.6 ms, Adam and the soft update (memory bound, 250 k
-parameters) ≈ 0.25 ms, and everything else is per-operation overhead (module calls, the autograd
-graph, per-tensor Adam, ≈ 5 µs per small op).  So this path issues as few operations as it can:
+Why: the autograd reference (fused Adam included) runs ≈ 230–270 updates/s on this CPU
+(≈ 4 ms).  The update needs nine 32×400×300-sized matrix products, ≈ 60 µs each here (≈ 77 % of
+one core's AVX-512 fp32 peak), and Adam + the soft update stream ≈ 5 MB of parameters, moments
+and targets (≈ 0.27 ms, memory bound) — a floor of ≈ 0.8–0.9 ms; the rest of the reference's
+time is per-operation overhead (module calls, the autograd graph, ≈ 5–10 µs per small op).
+So this path issues as few operations as it can:
 
 * every parameter, gradient, Adam moment and running statistic lives in one flat tensor;
-  views give the layers; Adam is one fused kernel per network and the soft update of both
-  target networks is a single ``lerp_`` over the flat vector;
-* weights are stored transposed, ``(in, out)``, so forward products are ``x @ Wᵀ`` without a
-  transposed operand (≈ 20 % faster here), and every bias that is not replaced by batch norm is
+  views give the layers; Adam is one fused kernel per network, and each network's target is
+  soft-updated by one ``lerp_`` right after its Adam step (data still in cache);
+* weights are stored transposed, ``(in, out)``, so forward products are ``x @ W`` without a
+  transposed operand (≈ 20 % faster here), and every bias that batch norm does not replace is
   stored as an extra row of its weight, multiplied by a constant column of ones kept in the
   preallocated activation buffers — forward ``addmm`` and the bias-gradient sums disappear;
 * the backward pass is written out for the fixed architecture (the action enters the critic's
-  second layer, so ∂Q/∂a needs only that layer), batch norm uses the fused ATen kernels
-  (the ones autograd calls), ReLU's backward is ``threshold_backward``;
-* no autograd (``torch.no_grad``) and ``torch.set_flush_denormal(True)`` (denormal floats appear as
-  training proceeds and made the products ≈ 8× slower).
+  second layer, so ∂Q/∂a needs only that layer), batch norm uses the fused ATen kernels (the
+  ones autograd calls), ReLU's backward is ``threshold_backward``; eq. 21 takes two ops;
+* no autograd (``torch.no_grad``), and ``torch.set_flush_denormal(True)`` (denormal floats
+  appear as training proceeds and made the products ≈ 8× slower).
 
-About 55 operations per update, 9 of them large products.  Semantics (batch-norm modes,
-eq. 19–21, order of the updates) are those documented in ``networks.py``;
-``tests/test_ddpg.py`` checks the parameters after several updates against the autograd
-reference to 1e−5.
+About 55 operations per update, 9 of them large products: ≈ 520–620 updates/s here (≈ 2.2×).
+Semantics (batch-norm modes, eq. 19–21, order of the updates) are those documented in
+``networks.py``; ``tests/test_ddpg.py`` checks gradients, parameters, running statistics and
+targets after several updates against the autograd reference to 1e−5.
 """
 from __future__ import annotations
 
