@@ -173,7 +173,7 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     cfg["cells"] = sorted(known | {(c.case, c.controller, c.seed) for c in cells})
     cfg.update(profile=profile.name, profile_description=profile.description, ddpg_profile=profile.ddpg_profile,
                controller_config=profile.config, python=sys.version.split()[0], platform=platform.platform(),
-               versions=_versions())
+               versions=_versions(), code_version=_code_version())
     atomic_write_json(cfg_path, cfg)
 
     done = finished_cells(out)
@@ -226,6 +226,20 @@ def _tick(bar: Any, cell: Cell, err: str | None, failed: list) -> None:
     if bar is not None:
         bar.set_postfix_str(cell.id)
         bar.update(1)
+
+
+def _code_version() -> str:
+    """The git commit of the benchmark code (``+dirty`` with uncommitted changes), or "unknown"."""
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (rev + ("+dirty" if dirty else "")) if rev else "unknown"
 
 
 def _versions() -> dict[str, str]:

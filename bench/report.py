@@ -101,7 +101,7 @@ def write_summary(run_dir: str | Path) -> Path:
     cfg = read_json(run_dir / "config.json")
     tables = summary_tables(df)
     lines = [f"# Benchmark summary — profile `{cfg.get('profile')}`", "",
-             f"{cfg.get('profile_description', '')}", "",
+             f"{cfg.get('profile_description', '')} Code version `{cfg.get('code_version', 'unknown')}`.", "",
              "Each entry: mean over seeds [95 % bootstrap CI]; for DDPG also the IQM over seeds. `IAE norm` = IAE / Σ|setpoint steps|. Units: plant time "
              "units (s; min for the distillation column). `offset` is the worst segment's mean |e| over its "
              "last 20 %; `offset/ε` ≤ 1 means every setpoint is held within the tracking band. "
