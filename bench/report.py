@@ -147,3 +147,31 @@ def _training_notes(run_dir: Path) -> list[str]:
         out.append(f"| {c['case']}/{c['controller']}/seed{c['seed']} | {p.get('train_steps', '—')} | "
                    f"{fmt(float(p['train_s']), 1) if 'train_s' in p else '—'} | {len(curve) or '—'} | {last} |")
     return out + [""]
+
+
+def headline_table(df: pd.DataFrame) -> str:
+    """One compact table for the README: per case and controller, mean IAE norm, offset/ε and
+    median action time (plant_change: t_recover)."""
+    controllers = [c for c in CONTROLLER_NAMES if c in set(df.controller)]
+    cases = [c for c in CASE_NAMES if c in set(df.case)]
+    head = "| controller | " + " | ".join(f"{c} IAE norm · offset/ε" for c in cases) + \
+        " | plant_change t_recover [s] | act µs (mimo) |\n"
+    head += "|---|" + "---|" * (len(cases) + 2) + "\n"
+    rows = []
+    for ctrl in controllers:
+        cells = []
+        for case in cases:
+            s = df[(df.case == case) & (df.controller == ctrl)]
+            if s.empty:
+                cells.append("—")
+                continue
+            iae_n = s[s.metric == "iae_norm"].value.mean()
+            off = s[s.metric == "offset_over_eps"].value.mean()
+            cells.append(f"{fmt(iae_n, 2)} · {'0.00' if abs(off) < 0.005 else fmt(off, 2)}")
+        pc = df[(df.case == "plant_change") & (df.controller == ctrl) & (df.metric == "t_recover")].value
+        n_rec = int(np.isfinite(pc.to_numpy(dtype=float)).sum())
+        rec = f"{fmt(float(np.nanmean(pc)), 0)} ({n_rec}/{len(pc)})" if len(pc) and n_rec else (
+            f"never (0/{len(pc)})" if len(pc) else "—")
+        act = df[(df.case == "mimo") & (df.controller == ctrl) & (df.metric == "act_us_median")].value
+        rows.append(f"| {ctrl} | " + " | ".join(cells) + f" | {rec} | {fmt(float(act.median()), 1) if len(act) else '—'} |")
+    return head + "\n".join(rows) + "\n"
