@@ -24,7 +24,9 @@ SEEDS = (0, 1, 2)
 
 @pytest.fixture(autouse=True)
 def _opt_in(request):
-    if "slow" not in (request.config.getoption("-m") or ""):
+    """Opt-in even without the project's ``-m 'not slow'`` default: run only when ``-m`` selects slow."""
+    expr = request.config.getoption("-m") or ""
+    if "slow" not in expr or "not slow" in expr:
         pytest.skip("slow learning test: opt in with -m slow")
 
 
