@@ -20,7 +20,9 @@ So this path issues as few operations as it can:
 * no autograd (``torch.no_grad``), and ``torch.set_flush_denormal(True)`` (denormal floats
   appear as training proceeds and made the products ≈ 8× slower).
 
-About 55 operations per update, 9 of them large products: ≈ 520–620 updates/s here (≈ 2.2×).
+About 55 operations per update, 9 of them large products: ≈ 510–620 updates/s here against
+≈ 230–300 for the reference (1.7–2.5×, depending on the machine's load) — short of the 800/s
+target: the products and the memory-bound Adam/soft update alone cap it near 1100–1250/s.
 Semantics (batch-norm modes, eq. 19–21, order of the updates) are those documented in
 ``networks.py``; ``tests/test_ddpg.py`` checks gradients, parameters, running statistics and
 targets after several updates against the autograd reference to 1e−5.
