@@ -53,8 +53,15 @@ def _verdict(df: pd.DataFrame, case: str) -> str:
     if case == "plant_change":
         tl_nan, n = _n_nan(df, case, "ddpg", "t_learn")
         tr_nan, _ = _n_nan(df, case, "ddpg", "t_recover")
-        return (f"t_learn {fmt(_val(df, case, 'ddpg', 't_learn'), 0)} s ({n - tl_nan}/{n} seeds learned), "
-                f"t_recover {fmt(_val(df, case, 'ddpg', 't_recover'), 0)} s ({n - tr_nan}/{n} recovered)")
+        parts = []
+        for ctrl, label in (("ddpg", "online from scratch"), ("ddpg_pretrained", "pretrained on siso")):
+            tl_nan, n = _n_nan(df, case, ctrl, "t_learn")
+            tr_nan, _ = _n_nan(df, case, ctrl, "t_recover")
+            if n:
+                parts.append(f"{label}: t_learn {fmt(_val(df, case, ctrl, 't_learn'), 0)} s ({n - tl_nan}/{n} seeds "
+                             f"learned), t_recover {fmt(_val(df, case, ctrl, 't_recover'), 0)} s "
+                             f"({n - tr_nan}/{n} recovered)")
+        return "; ".join(parts)
     ok = "reproduced" if off <= 2.0 else "not reproduced"
     return f"{ok}: mean offset/ε = {fmt(off, 2)} (criterion ≤ 2)"
 
