@@ -34,9 +34,9 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .base import Controller, Measurement, check_measurement
+from .base import Measurement, check_measurement
 from .estimation import DisturbanceEstimator
-from .mpc_common import (FallbackPlan, MeasuredState, MPCConfig, SteadyStateTarget, clip_into_bounds, design_mpc,
+from .mpc_common import (FallbackPlan, MPCController, MeasuredState, MPCConfig, SteadyStateTarget, clip_into_bounds, design_mpc,
                          qp_matrices)
 
 __all__ = ["LinearMPC", "LinearMPCConfig"]
@@ -83,7 +83,7 @@ class LinearMPCConfig(MPCConfig):
                              f"got {self.check_termination!r}")
 
 
-class LinearMPC(Controller):
+class LinearMPC(MPCController):
     """Condensed linear MPC; see the module docstring."""
 
     name = "lmpc"
@@ -91,12 +91,7 @@ class LinearMPC(Controller):
 
     def __init__(self, case: Any, config: LinearMPCConfig | None = None) -> None:
         super().__init__(case, config or LinearMPCConfig())
-        self.config.validate(self.plant)
         self._solver: osqp.OSQP | None = None
-        self._ny = self.plant.ny
-        self._failures = 0
-        self._solves = 0
-        self._unreachable = 0
 
     # --- set-up ----------------------------------------------------------------------------
     def prepare(self, progress: bool = False) -> dict[str, Any]:
@@ -164,7 +159,7 @@ class LinearMPC(Controller):
                 **W.describe()}
 
     def reset(self) -> None:
-        self._failures = self._solves = self._unreachable = 0
+        self._reset_counters()
         if self._solver is None:
             return
         self._estimator.reset()
@@ -239,6 +234,3 @@ class LinearMPC(Controller):
                 self._y_prev = np.array(res.y)
         return ok, self._z_prev
 
-    def stats(self) -> dict[str, float]:
-        return {"solves": float(self._solves), "solve_failures": float(self._failures),
-                "unreachable_targets": float(self._unreachable)}

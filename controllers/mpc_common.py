@@ -43,7 +43,7 @@ import scipy.optimize
 
 from plants.base import LinearModel, Plant
 
-from .base import Measurement
+from .base import Controller, Measurement
 
 __all__ = [
     "MPCConfig", "MPCDesign", "design_mpc", "stage_cost", "terminal_cost", "horizon_cost", "condensed_qp",
@@ -550,3 +550,22 @@ def clip_into_bounds(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, tol: n
     (then the answer is not trusted: the solve counts as failed)."""
     ok = bool((u >= u_min - tol).all() and (u <= u_max + tol).all())
     return np.minimum(np.maximum(u, u_min), u_max), ok
+
+
+class MPCController(Controller):
+    """What lmpc and nmpc share around their solvers: configuration check against the plant and
+    the counters ``stats()`` reports (solves, solve failures, unreachable steady-state targets)."""
+
+    def __init__(self, case: Any, config: MPCConfig) -> None:
+        super().__init__(case, config)
+        self.config.validate(self.plant)
+        self._solver: Any = None
+        self._ny = self.plant.ny
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self._failures = self._solves = self._unreachable = 0
+
+    def stats(self) -> dict[str, float]:
+        return {"solves": float(self._solves), "solve_failures": float(self._failures),
+                "unreachable_targets": float(self._unreachable)}

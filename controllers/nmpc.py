@@ -37,9 +37,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .base import Controller, Measurement, check_measurement
+from .base import Measurement, check_measurement
 from .estimation import DisturbanceEstimator
-from .mpc_common import (FallbackPlan, MeasuredState, MPCConfig, SteadyStateTarget, active_input_range,
+from .mpc_common import (FallbackPlan, MPCController, MeasuredState, MPCConfig, SteadyStateTarget, active_input_range,
                          clip_into_bounds, design_mpc)
 
 __all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
@@ -84,7 +84,7 @@ class NonlinearMPCConfig(MPCConfig):
             raise ValueError(f"nmpc mu_init must lie in (0, 1), got {self.mu_init!r}")
 
 
-class NonlinearMPC(Controller):
+class NonlinearMPC(MPCController):
     """Multiple-shooting NMPC on the plant's own ``f``; see the module docstring."""
 
     name = "nmpc"
@@ -92,12 +92,7 @@ class NonlinearMPC(Controller):
 
     def __init__(self, case: Any, config: NonlinearMPCConfig | None = None) -> None:
         super().__init__(case, config or NonlinearMPCConfig())
-        self.config.validate(self.plant)
         self._solver: ca.Function | None = None
-        self._ny = self.plant.ny
-        self._failures = 0
-        self._solves = 0
-        self._unreachable = 0
 
     # --- set-up ----------------------------------------------------------------------------
     def prepare(self, progress: bool = False) -> dict[str, Any]:
@@ -198,7 +193,7 @@ class NonlinearMPC(Controller):
         return opts
 
     def reset(self) -> None:
-        self._failures = self._solves = self._unreachable = 0
+        self._reset_counters()
         if self._solver is None:
             return
         self._estimator.reset()
@@ -261,6 +256,3 @@ class NonlinearMPC(Controller):
         self._estimator.record(u0)
         return u0
 
-    def stats(self) -> dict[str, float]:
-        return {"solves": float(self._solves), "solve_failures": float(self._failures),
-                "unreachable_targets": float(self._unreachable)}

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import plants
 from plants import ENV_IDS, ProcessControlEnv, make_case
 
 
