@@ -1,31 +1,30 @@
 """The same DDPG update as ``networks.ReferenceDDPG.update``, hand-written for speed.
 
-Why: the autograd reference (fused Adam included) runs ≈ 230–270 updates/s on this CPU
-(≈ 4 ms).  The update needs nine 32×400×300-sized matrix products, ≈ 60 µs each here (≈ 77 % of
-one core's AVX-512 fp32 peak), and Adam + the soft update stream ≈ 5 MB of parameters, moments
-and targets (≈ 0.27 ms, memory bound) — a floor of ≈ 0.8–0.9 ms; the rest of the reference's
-time is per-operation overhead (module calls, the autograd graph, ≈ 5–10 µs per small op).
-So this path issues as few operations as it can:
+Why: the autograd reference (fused Adam included) runs ≈ 210–300 updates/s on this CPU
+(≈ 4 ms); almost all of that is per-operation overhead (module calls, the autograd graph,
+PyTorch kernels made for large tensors costing 5–40 µs on these (32, 400) ones).  The work
+itself is nine 32×400×300-sized matrix products (≈ 55–75 µs each here, near one core's fp32
+peak) and Adam + the soft update streaming ≈ 9 MB of parameters, moments, gradients and
+targets (≈ 2 × 80 µs).  This path does only that:
 
 * every parameter, gradient, Adam moment and running statistic lives in one flat tensor;
-  views give the layers; Adam is one fused kernel per network, and each network's target is
-  soft-updated by one ``lerp_`` right after its Adam step (data still in cache);
-* weights are stored transposed, ``(in, out)``, so forward products are ``x @ W`` without a
-  transposed operand (≈ 20 % faster here), and every bias that batch norm does not replace is
-  stored as an extra row of its weight, multiplied by a constant column of ones kept in the
-  preallocated activation buffers — forward ``addmm`` and the bias-gradient sums disappear;
+  views give the layers (torch for the products, numpy for the kernels, same memory);
+* the nine products are ``torch.mm`` (MKL) into preallocated buffers; weights are stored
+  transposed, ``(in, out)``, and every bias that batch norm does not replace is an extra row of
+  its weight, multiplied by a constant column of ones in the activation buffers;
+* everything between two products is one fused numba kernel (``kernels.py``): the first layers
+  (2–5 inputs), batch norm in its modes and its backward, ReLU and its backward, the output
+  heads, the loss gradient, eq. 21, and Adam with the target's soft update in the same pass;
 * the backward pass is written out for the fixed architecture (the action enters the critic's
-  second layer, so ∂Q/∂a needs only that layer), batch norm uses the fused ATen kernels (the
-  ones autograd calls), ReLU's backward is ``threshold_backward``; eq. 21 takes two ops;
-* no autograd (``torch.no_grad``), and ``torch.set_flush_denormal(True)`` (denormal floats
-  appear as training proceeds and made the products ≈ 8× slower).
+  second layer, so ∂Q/∂a needs only that layer); ``torch.set_flush_denormal(True)`` is set by
+  the controller (denormal floats appear as training proceeds and made the products ≈ 8× slower).
 
-About 55 operations per update, 9 of them large products: ≈ 510–620 updates/s here against
-≈ 230–300 for the reference (1.7–2.5×, depending on the machine's load) — short of the 800/s
-target: the products and the memory-bound Adam/soft update alone cap it near 1100–1250/s.
-Semantics (batch-norm modes, eq. 19–21, order of the updates) are those documented in
-``networks.py``; ``tests/test_ddpg.py`` checks gradients, parameters, running statistics and
-targets after several updates against the autograd reference to 1e−5.
+Measured here (one thread, batch 32, siso sizes, sampling included; ``python -m bench perf``):
+the previous torch-ops version of this file ≈ 550–640 updates/s, this one ≈ 830–1000, the
+reference ≈ 210–300.  Semantics (batch-norm modes, eq. 19–21, order of the updates) are those
+documented in ``networks.py``; ``tests/test_ddpg.py`` checks gradients, parameters, running
+statistics and targets after several updates against the autograd reference (float64: ≈ 1e−11
+relative; float32: 1e−5 absolute).
 """
 from __future__ import annotations
 
@@ -34,14 +33,10 @@ import math
 import numpy as np
 import torch
 
+from . import kernels as K
 from .networks import Actor, Batch, Critic, init_networks
 
-__all__ = ["FastDDPG", "adam_step_", "LAYOUT_DOC"]
-
-_relu_backward = torch.ops.aten.threshold_backward        # grad where out > 0 else 0 (ReLU backward)
-_native_bn = torch.native_batch_norm                      # (out, saved mean, saved 1/σ); training=True
-#                                                           updates running stats (unbiased var) in place
-_native_bn_backward_out = torch.ops.aten.native_batch_norm_backward.out
+__all__ = ["FastDDPG", "LAYOUT_DOC"]
 
 LAYOUT_DOC = """flat layout (in this order); 'wt' = weight transposed, (in, out), with the bias as last row
   actor:  l1.wt (ns, h1) | bn1.weight, bn1.bias (h1) | l2.wt (h1, h2) | bn2.weight, bn2.bias (h2) | l3.wt (h2+1, nu)
@@ -74,28 +69,9 @@ def _views(flat: torch.Tensor, layout: list[tuple[str, tuple[int, ...]]]) -> dic
     return out
 
 
-def adam_step_(p: torch.Tensor, g: torch.Tensor, m: torch.Tensor, v: torch.Tensor, step: torch.Tensor, *,
-               lr: float, beta1: float, beta2: float, eps: float, weight_decay: float) -> None:
-    """One Adam step (Kingma & Ba, as ``torch.optim.Adam``: coupled L2 ``g + λθ``) on flat tensors."""
-    step += 1
-    if hasattr(torch, "_fused_adam_"):
-        torch._fused_adam_([p], [g], [m], [v], [], [step], lr=lr, beta1=beta1, beta2=beta2,
-                           weight_decay=weight_decay, eps=eps, amsgrad=False, maximize=False)
-        return
-    t = float(step)  # pragma: no cover - fallback for torch builds without the fused kernel
-    if weight_decay:
-        g = g.add(p, alpha=weight_decay)
-    m.mul_(beta1).add_(g, alpha=1 - beta1)
-    v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-    denom = (v.sqrt() / math.sqrt(1 - beta2 ** t)).add_(eps)
-    p.addcdiv_(m, denom, value=-lr / (1 - beta1 ** t))
-
 
 class FastDDPG:
     """Actor, critic and targets in flat tensors with a hand-written update (see module doc)."""
-
-    #: soft-update each network's target right after its Adam step (same result, data still in cache)
-    split_soft_update = True
 
     def __init__(self, ns: int, nu: int, cfg, generator: torch.Generator, dtype: torch.dtype = torch.float32) -> None:
         self.cfg, self.ns, self.nu, self.dtype = cfg, ns, nu, dtype
@@ -109,13 +85,28 @@ class FastDDPG:
         self.grad = torch.zeros(n_params, dtype=dtype)
         self.adam_m = torch.zeros(n_params, dtype=dtype)
         self.adam_v = torch.zeros(n_params, dtype=dtype)
-        self.adam_step = {"actor": torch.zeros((), dtype=dtype), "critic": torch.zeros((), dtype=dtype)}
+        self.adam_step = {"actor": 0, "critic": 0}              # Adam's t per network
         self.P = _views(self.theta, self.layout)
         self.T = _views(self.theta_t, self.layout)
         self.G = _views(self.grad, self.layout)
         self._slices = {"actor": slice(0, self.n_actor), "critic": slice(self.n_actor, n_params),
                         "buffers": slice(n_params, n_total)}
-        self._buf_B = -1
+        self._np_dtype = {torch.float32: np.float32, torch.float64: np.float64}.get(dtype)
+        if self._np_dtype is None:
+            raise ValueError(f"FastDDPG supports float32 and float64, got {dtype}")
+        # numpy views of the same memory, for the kernels
+        self.nP, self.nT, self.nG = ({k: v.numpy() for k, v in V.items()} for V in (self.P, self.T, self.G))
+        self._flat = {"theta": self.theta.numpy(), "theta_t": self.theta_t.numpy(), "grad": self.grad.numpy(),
+                      "m": self.adam_m.numpy(), "v": self.adam_v.numpy()}
+        f = self._np_dtype
+        self._c = dict(eps=f(cfg.bn_eps), momentum=f(cfg.bn_momentum), gamma=f(cfg.gamma), tau=f(cfg.tau),
+                       beta1c=f(1 - cfg.adam_beta1), beta2=f(cfg.adam_beta2), beta2c=f(1 - cfg.adam_beta2),
+                       adam_eps=f(cfg.adam_eps), wd_actor=f(cfg.actor_weight_decay),
+                       wd_critic=f(cfg.critic_weight_decay))
+        # transposed weight views for the backward products (made once; they follow the data)
+        self._c2_top_t = self.P["critic.l2.wt"][:h1].t()
+        self._a2_t = self.P["actor.l2.wt"].t()
+        self._ws: _Workspace | None = None
         # initialise exactly as the reference does (same generator draws)
         kw = dict(hidden=(h1, h2), bn_momentum=cfg.bn_momentum, bn_eps=cfg.bn_eps)
         actor, critic = Actor(ns, nu, **kw), Critic(ns, nu, **kw)
@@ -175,8 +166,8 @@ class FastDDPG:
 
     def state_dict(self) -> dict[str, torch.Tensor | int]:
         return {"theta": self.theta.clone(), "theta_t": self.theta_t.clone(), "adam_m": self.adam_m.clone(),
-                "adam_v": self.adam_v.clone(), "adam_step_actor": self.adam_step["actor"].clone(),
-                "adam_step_critic": self.adam_step["critic"].clone(), "updates": self.updates}
+                "adam_v": self.adam_v.clone(), "adam_step_actor": torch.tensor(float(self.adam_step["actor"])),
+                "adam_step_critic": torch.tensor(float(self.adam_step["critic"])), "updates": self.updates}
 
     def load_state_dict(self, sd: dict) -> None:
         for k, dst in (("theta", self.theta), ("theta_t", self.theta_t), ("adam_m", self.adam_m),
@@ -186,19 +177,27 @@ class FastDDPG:
                 raise ValueError(f"checkpoint tensor {k!r} has shape {getattr(src, 'shape', None)}, "
                                  f"expected {tuple(dst.shape)} (different network or state sizes?)")
             dst.copy_(src)
-        self.adam_step["actor"].copy_(sd["adam_step_actor"])
-        self.adam_step["critic"].copy_(sd["adam_step_critic"])
+        self.adam_step = {"actor": int(sd["adam_step_actor"]), "critic": int(sd["adam_step_critic"])}
         self.updates = int(sd["updates"])
 
     # --- acting -----------------------------------------------------------------------------
     def policy(self, s: torch.Tensor) -> torch.Tensor:
         """μ(s) in ``"eval"`` batch-norm mode, normalised action units, s (B, ns)."""
         with torch.no_grad():
-            P = self.P
-            h = self._bn(s @ P["actor.l1.wt"], P, "actor.bn1", "eval")[0].relu_()
-            h = self._bn(h @ P["actor.l2.wt"], P, "actor.bn2", "eval")[0].relu_()
-            W3 = P["actor.l3.wt"]
-            return torch.addmm(W3[-1], h, W3[:-1])
+            sn = s.to(self.dtype).numpy()
+            B, h1, h2, f = sn.shape[0], self.h1, self.h2, self._np_dtype
+            nP, c = self.nP, self._c
+            z1, x1 = np.empty((B, h1), f), np.empty((B, h1), f)
+            st1, st2 = (tuple(np.empty(h, f) for _ in range(3)) for h in (h1, h2))
+            K.lin_bn_relu(sn, nP["actor.l1.wt"], nP["actor.bn1.weight"], nP["actor.bn1.bias"],
+                          nP["actor.bn1.running_mean"], nP["actor.bn1.running_var"], z1, x1, *st1, K.EVAL,
+                          c["eps"], c["momentum"], f(1))
+            z2 = x1 @ self.nP["actor.l2.wt"]
+            x2, out = np.ones((B, h2 + 1), f), np.empty((B, self.nu), f)
+            K.bn_relu_head(z2, nP["actor.bn2.weight"], nP["actor.bn2.bias"], nP["actor.bn2.running_mean"],
+                           nP["actor.bn2.running_var"], x2, *st2, K.EVAL, c["eps"], c["momentum"], f(1),
+                           nP["actor.l3.wt"], out, 0)
+            return torch.from_numpy(out)
 
     def folded_actor(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The online actor in eval mode with batch norm folded into the linear layers:
@@ -229,112 +228,120 @@ class FastDDPG:
             out.append(((W3[:h2] * uh).numpy(), (um + uh * W3[h2]).numpy()))
             return out
 
-    # --- building blocks ----------------------------------------------------------------------
-    def _bn(self, x: torch.Tensor, V: dict[str, torch.Tensor], pre: str, mode: str):
-        """Batch norm in ``networks.batch_norm``'s modes with the fused kernel; returns
-        (out, saved mean, saved 1/σ).  ``"train"`` updates the running statistics in place."""
-        w, b, eps = V[f"{pre}.weight"], V[f"{pre}.bias"], self.cfg.bn_eps
-        if mode == "eval":
-            return _native_bn(x, w, b, V[f"{pre}.running_mean"], V[f"{pre}.running_var"], False, 0.0, eps)
-        if mode == "train":
-            return _native_bn(x, w, b, V[f"{pre}.running_mean"], V[f"{pre}.running_var"], True,
-                              self.cfg.bn_momentum, eps)
-        return _native_bn(x, w, b, None, None, True, 0.0, eps)
-
-    def _bn_backward(self, dout: torch.Tensor, x: torch.Tensor, pre: str, saved, dx: torch.Tensor) -> torch.Tensor:
-        """Backward of a ``"train"``-mode batch norm: dγ, dβ straight into the gradient; dx into ``dx``."""
-        _native_bn_backward_out(dout, x, self.P[f"{pre}.weight"], None, None, saved[1], saved[2], True,
-                                self.cfg.bn_eps, [True, True, True], out0=dx, out1=self.G[f"{pre}.weight"],
-                                out2=self.G[f"{pre}.bias"])
-        return dx
-
-    def _buffers(self, B: int) -> dict[str, torch.Tensor]:
-        """Activation buffers for batch size B; the trailing column of ones multiplies the bias rows."""
-        if self._buf_B != B:
-            h1, h2, nu, dt = self.h1, self.h2, self.nu, self.dtype
-            with torch.inference_mode(False):  # ordinary tensors, usable with or without inference mode
-                self._buf = {k: torch.ones(B, n, dtype=dt) for k, n in (
-                    ("ga_t", h1 + nu + 1), ("ga", h1 + nu + 1), ("gp", h1 + nu + 1),
-                    ("x2_t", h2 + 1), ("g2_t", h2 + 1), ("g2", h2 + 1), ("x2", h2 + 1))}
-                self._buf.update({k: torch.empty(B, n, dtype=dt) for k, n in (("dz1", h1), ("d1", h1), ("d2", h2))})
-            self._buf_B = B
-        return self._buf
-
     # --- one update of Algorithm 1 (lines 13–24) -------------------------------------------------
     def update(self, b: Batch) -> None:
+        r = b.r.reshape(-1, 1)
+        for x in (b.s, b.a, r, b.s2):
+            if x.dtype != self.dtype:
+                raise ValueError(f"minibatch dtype {x.dtype} does not match the networks' {self.dtype}")
         with torch.no_grad():
-            self._update(b.s, b.a, b.r.reshape(-1, 1), b.s2)
+            self._update(b.s.numpy(), b.a.numpy(), r.numpy(), b.s2.numpy())
 
-    def _update(self, s: torch.Tensor, a: torch.Tensor, r: torch.Tensor, s2: torch.Tensor) -> None:
-        """``s``, ``s2`` (B, ns), ``a`` (B, nu), ``r`` (B, 1); see ``networks`` for the semantics."""
-        cfg, P, T, G = self.cfg, self.P, self.T, self.G
-        B, h1, h2, nu = s.shape[0], self.h1, self.h2, self.nu
-        buf = self._buffers(B)
-        ga_t, ga, gp, x2_t, g2_t, g2, x2 = (buf[k] for k in ("ga_t", "ga", "gp", "x2_t", "g2_t", "g2", "x2"))
+    def _update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray) -> None:
+        """``s``, ``s2`` (B, ns), ``a`` (B, nu), ``r`` (B, 1) numpy views; see ``networks`` for the
+        semantics.  ``torch.mm`` for the nine products, ``kernels`` for the rest."""
+        B = s.shape[0]
+        ws = self._ws
+        if ws is None or ws.B != B:
+            ws = self._ws = _Workspace(B, self.h1, self.h2, self.nu, self.dtype)
+        t, n, st = ws.t, ws.n, ws.stats
+        h1, nu = self.h1, self.nu
+        P, T, G, nP, nT, nG, c = self.P, self.T, self.G, self.nP, self.nT, self.nG, self._c
+        eps, mom, unb = c["eps"], c["momentum"], ws.unbias
+        mm = torch.mm
 
         # 1. target y = r + γ Q'(s', μ'(s'))  (eq. 19), target networks in "eval" mode
-        h = self._bn(s2 @ T["actor.l1.wt"], T, "actor.bn1", "eval")[0].relu_()
-        torch.clamp_min(self._bn(h @ T["actor.l2.wt"], T, "actor.bn2", "eval")[0], 0.0, out=x2_t[:, :h2])
-        torch.mm(x2_t, T["actor.l3.wt"], out=ga_t[:, h1:h1 + nu])                    # μ'(s') → critic input
-        torch.clamp_min(self._bn(s2 @ T["critic.l1.wt"], T, "critic.bn1", "eval")[0], 0.0, out=ga_t[:, :h1])
-        torch.clamp_min(ga_t @ T["critic.l2.wt"], 0.0, out=g2_t[:, :h2])
-        y = torch.addmm(r, g2_t, T["critic.l3.wt"], alpha=cfg.gamma)                 # (B, 1)
+        K.lin_bn_relu(s2, nT["actor.l1.wt"], nT["actor.bn1.weight"], nT["actor.bn1.bias"],
+                      nT["actor.bn1.running_mean"], nT["actor.bn1.running_var"], n["z1_t"], n["x1_t"],
+                      *st["actor1_t"], K.EVAL, eps, mom, unb)
+        mm(t["x1_t"], T["actor.l2.wt"], out=t["z2_t"])
+        K.bn_relu_head(n["z2_t"], nT["actor.bn2.weight"], nT["actor.bn2.bias"], nT["actor.bn2.running_mean"],
+                       nT["actor.bn2.running_var"], n["x2_t"], *st["actor2_t"], K.EVAL, eps, mom, unb,
+                       nT["actor.l3.wt"], n["ga_t"], h1)                              # μ'(s') → critic input
+        K.lin_bn_relu(s2, nT["critic.l1.wt"], nT["critic.bn1.weight"], nT["critic.bn1.bias"],
+                      nT["critic.bn1.running_mean"], nT["critic.bn1.running_var"], n["zc_t"], n["ga_t"],
+                      *st["critic1_t"], K.EVAL, eps, mom, unb)
+        mm(t["ga_t"], T["critic.l2.wt"], out=t["u_t"])
+        K.target_value(n["u_t"], nT["critic.l3.wt"], r, c["gamma"], n["y"])
 
         # 2. critic: Adam on mean((Q(s, a) − y)²) + L2, "train" mode (eq. 19, Alg. 1 line 16)
-        z1 = s @ P["critic.l1.wt"]
-        bn = self._bn(z1, P, "critic.bn1", "train")
-        g1 = torch.clamp_min(bn[0], 0.0, out=ga[:, :h1])
-        ga[:, h1:h1 + nu].copy_(a)
-        g2h = torch.clamp_min(ga @ P["critic.l2.wt"], 0.0, out=g2[:, :h2])
-        dq = torch.addmm(y, g2, P["critic.l3.wt"], beta=-2.0 / B, alpha=2.0 / B)     # ∂ mean((Q − y)²)/∂Q
-        torch.mm(g2.t(), dq, out=G["critic.l3.wt"])                                   # incl. bias row
-        dg2 = _relu_backward(dq @ P["critic.l3.wt"][:h2].t(), g2h, 0)
-        torch.mm(ga.t(), dg2, out=G["critic.l2.wt"])
-        dg1 = _relu_backward(dg2 @ P["critic.l2.wt"][:h1].t(), g1, 0)
-        dz1 = self._bn_backward(dg1, z1, "critic.bn1", bn, buf["dz1"])
-        torch.mm(s.t(), dz1, out=G["critic.l1.wt"])
-        self._adam("critic", cfg.critic_lr, cfg.critic_weight_decay)
-        if self.split_soft_update:  # the critic's target, while its parameters are in cache (step 4)
-            sl = self._slices["critic"]
-            self.theta_t[sl].lerp_(self.theta[sl], cfg.tau)
+        mu, var, inv = st["critic1"]
+        K.lin_bn_relu(s, nP["critic.l1.wt"], nP["critic.bn1.weight"], nP["critic.bn1.bias"],
+                      nP["critic.bn1.running_mean"], nP["critic.bn1.running_var"], n["zc"], n["ga"],
+                      mu, var, inv, K.TRAIN, eps, mom, unb)
+        n["ga"][:, h1:h1 + nu] = a
+        mm(t["ga"], P["critic.l2.wt"], out=t["u"])
+        K.critic_head_backward(n["u"], nP["critic.l3.wt"], n["y"], n["g2"], nG["critic.l3.wt"], n["dg2"],
+                               ws.loss_scale)                                          # ∂ mean((Q − y)²)/∂Q
+        mm(t["ga"].t(), t["dg2"], out=G["critic.l2.wt"])                               # incl. bias row
+        mm(t["dg2"], self._c2_top_t, out=t["dg1"])
+        K.relu_bn_backward_lin(n["dg1"], n["ga"], n["zc"], mu, inv, nP["critic.bn1.weight"], n["dzc"],
+                               nG["critic.bn1.weight"], nG["critic.bn1.bias"], s, nG["critic.l1.wt"])
+        self._adam("critic", self.cfg.critic_lr, c["wd_critic"])                      # + its target (step 4)
 
         # 3. actor: p = μ(s) ("train"); ∇_p = ∂Q(s, p)/∂p with the updated critic ("batch");
         #    eq. 21; ascent on Q (eq. 20, Alg. 1 lines 17–19)
-        y1 = s @ P["actor.l1.wt"]
-        bn1 = self._bn(y1, P, "actor.bn1", "train")
-        x1 = bn1[0].relu_()
-        y2 = x1 @ P["actor.l2.wt"]
-        bn2 = self._bn(y2, P, "actor.bn2", "train")
-        x2h = torch.clamp_min(bn2[0], 0.0, out=x2[:, :h2])
-        p = torch.mm(x2, P["actor.l3.wt"], out=gp[:, h1:h1 + nu])                      # (B, nu), into Q's input
-        torch.clamp_min(self._bn(s @ P["critic.l1.wt"], P, "critic.bn1", "batch")[0], 0.0, out=gp[:, :h1])
-        u2 = gp @ P["critic.l2.wt"]
-        dq_du2 = _relu_backward(P["critic.l3.wt"][:h2].t().expand(B, h2), u2, 0)       # ∂Q_i/∂u2_i
-        # ∇_p = ∂Q_i/∂p_i, scaled at once by c = −1/(2B) (p is a dummy input, beta = 0)
-        c_grad_p = torch.addmm(p, dq_du2, P["critic.l2.wt"][h1:h1 + nu].t(), beta=0.0, alpha=-0.5 / B)
-        # eq. 21 with bounds ±1 (networks.invert_gradients): ∇' = ∇·(1 ∓ p)/2 = (∇ − |∇|·p)/2; the surrogate's
-        # derivative ∂(−mean(∇'·p))/∂p = −∇'/B = c·∇ − c·|∇|·p = c∇ + |c∇|·p   (c < 0)
-        dp = torch.addcmul(c_grad_p, c_grad_p.abs(), p)
-        torch.mm(x2.t(), dp, out=G["actor.l3.wt"])                                     # incl. bias row
-        d = _relu_backward(dp @ P["actor.l3.wt"][:h2].t(), x2h, 0)
-        d = self._bn_backward(d, y2, "actor.bn2", bn2, buf["d2"])
-        torch.mm(x1.t(), d, out=G["actor.l2.wt"])
-        d = _relu_backward(d @ P["actor.l2.wt"].t(), x1, 0)
-        d = self._bn_backward(d, y1, "actor.bn1", bn1, buf["d1"])
-        torch.mm(s.t(), d, out=G["actor.l1.wt"])
-        self._adam("actor", cfg.actor_lr, cfg.actor_weight_decay)
+        mu1, _, inv1 = st["actor1"]
+        mu2, _, inv2 = st["actor2"]
+        K.lin_bn_relu(s, nP["actor.l1.wt"], nP["actor.bn1.weight"], nP["actor.bn1.bias"],
+                      nP["actor.bn1.running_mean"], nP["actor.bn1.running_var"], n["z1"], n["x1"],
+                      *st["actor1"], K.TRAIN, eps, mom, unb)
+        mm(t["x1"], P["actor.l2.wt"], out=t["z2"])
+        K.bn_relu_head(n["z2"], nP["actor.bn2.weight"], nP["actor.bn2.bias"], nP["actor.bn2.running_mean"],
+                       nP["actor.bn2.running_var"], n["x2"], *st["actor2"], K.TRAIN, eps, mom, unb,
+                       nP["actor.l3.wt"], n["gp"], h1)                                # p → the critic's input
+        K.lin_bn_relu(s, nP["critic.l1.wt"], nP["critic.bn1.weight"], nP["critic.bn1.bias"],
+                      nP["critic.bn1.running_mean"], nP["critic.bn1.running_var"], n["zcb"], n["gp"],
+                      *st["critic1_b"], K.BATCH, eps, mom, unb)
+        mm(t["gp"], P["critic.l2.wt"], out=t["u2"])
+        K.actor_head_backward(n["u2"], nP["critic.l3.wt"], nP["critic.l2.wt"], n["gp"], h1, n["x2"],
+                              nP["actor.l3.wt"], nG["actor.l3.wt"], n["dx2"], ws.actor_scale)  # eq. 21
+        K.relu_bn_backward(n["dx2"], n["x2"], n["z2"], mu2, inv2, nP["actor.bn2.weight"], n["dz2"],
+                           nG["actor.bn2.weight"], nG["actor.bn2.bias"])
+        mm(t["x1"].t(), t["dz2"], out=G["actor.l2.wt"])
+        mm(t["dz2"], self._a2_t, out=t["dx1"])
+        K.relu_bn_backward_lin(n["dx1"], n["x1"], n["z1"], mu1, inv1, nP["actor.bn1.weight"], n["dz1"],
+                               nG["actor.bn1.weight"], nG["actor.bn1.bias"], s, nG["actor.l1.wt"])
+        self._adam("actor", self.cfg.actor_lr, c["wd_actor"])                         # + its target (step 4)
 
-        # 4. targets θ' ← τθ + (1 − τ)θ' — weights and running statistics (Alg. 1 lines 21–24)
-        if self.split_soft_update:  # critic part already done after its Adam step (cache-hot); same numbers
-            sl = self._slices["actor"]
-            self.theta_t[sl].lerp_(self.theta[sl], cfg.tau)
-            sl = self._slices["buffers"]
-            self.theta_t[sl].lerp_(self.theta[sl], cfg.tau)
-        else:
-            self.theta_t.lerp_(self.theta, cfg.tau)
+        # 4. targets θ' ← τθ + (1 − τ)θ' (Alg. 1 lines 21–24): the weights were soft-updated in
+        #    the Adam kernels right after each step (data still in cache); here the running statistics
+        sl = self._slices["buffers"]
+        K.lerp(self._flat["theta_t"][sl], self._flat["theta"][sl], c["tau"])
         self.updates += 1
 
-    def _adam(self, net: str, lr: float, weight_decay: float) -> None:
-        sl, cfg = self._slices[net], self.cfg
-        adam_step_(self.theta[sl], self.grad[sl], self.adam_m[sl], self.adam_v[sl], self.adam_step[net], lr=lr,
-                   beta1=cfg.adam_beta1, beta2=cfg.adam_beta2, eps=cfg.adam_eps, weight_decay=weight_decay)
+    def _adam(self, net: str, lr: float, weight_decay) -> None:
+        """Adam (as ``torch.optim.Adam``, coupled L2) on one network's flat slice, then its target."""
+        sl, cfg, c, fl, f = self._slices[net], self.cfg, self._c, self._flat, self._np_dtype
+        self.adam_step[net] += 1
+        t = self.adam_step[net]
+        K.adam_lerp(fl["theta"][sl], fl["grad"][sl], fl["m"][sl], fl["v"][sl], fl["theta_t"][sl],
+                    f(lr / (1 - cfg.adam_beta1 ** t)), f(math.sqrt(1 - cfg.adam_beta2 ** t)), c["beta1c"],
+                    c["beta2"], c["beta2c"], c["adam_eps"], weight_decay, c["tau"])
+
+
+class _Workspace:
+    """Activation buffers and saved batch statistics for one batch size ``B``: torch tensors
+    (``t``, for the products) and numpy views of the same memory (``n``, for the kernels).
+    Buffers that feed a layer with a bias row end in a constant column of ones."""
+
+    def __init__(self, B: int, h1: int, h2: int, nu: int, dtype: torch.dtype) -> None:
+        shapes = {  # target pass | critic pass | actor pass
+            "z1_t": (B, h1), "x1_t": (B, h1), "z2_t": (B, h2), "x2_t": (B, h2 + 1), "zc_t": (B, h1),
+            "ga_t": (B, h1 + nu + 1), "u_t": (B, h2), "y": (B,),
+            "zc": (B, h1), "ga": (B, h1 + nu + 1), "u": (B, h2), "g2": (B, h2 + 1), "dg2": (B, h2),
+            "dg1": (B, h1), "dzc": (B, h1),
+            "z1": (B, h1), "x1": (B, h1), "z2": (B, h2), "x2": (B, h2 + 1), "zcb": (B, h1), "gp": (B, h1 + nu + 1),
+            "u2": (B, h2), "dx2": (B, h2), "dz2": (B, h2), "dx1": (B, h1), "dz1": (B, h1)}
+        with torch.inference_mode(False):  # ordinary tensors, usable with or without inference mode
+            self.t = {k: torch.ones(shape, dtype=dtype) for k, shape in shapes.items()}
+        self.n = {k: v.numpy() for k, v in self.t.items()}
+        f = self.n["y"].dtype.type
+        #: (mean, variance, 1/σ) of each batch norm use
+        self.stats = {k: tuple(np.zeros(h, f) for _ in range(3)) for k, h in (
+            ("actor1_t", h1), ("actor2_t", h2), ("critic1_t", h1), ("critic1", h1), ("actor1", h1), ("actor2", h2),
+            ("critic1_b", h1))}
+        self.B = B
+        self.unbias = f(B / (B - 1) if B > 1 else 1.0)   # running variance is the unbiased one
+        self.loss_scale = f(2.0 / B)                       # ∂ mean((Q − y)²)/∂Q = 2(Q − y)/B
+        self.actor_scale = f(-0.5 / B)                     # c of eq. 21's surrogate (kernels.actor_head_backward)
