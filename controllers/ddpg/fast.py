@@ -273,7 +273,7 @@ class FastDDPG:
         mm(t["ga"], P["critic.l2.wt"], out=t["u"])
         K.critic_head_backward(n["u"], nP["critic.l3.wt"], n["y"], n["g2"], nG["critic.l3.wt"], n["dg2"],
                                ws.loss_scale)                                          # ∂ mean((Q − y)²)/∂Q
-        mm(t["ga"].t(), t["dg2"], out=G["critic.l2.wt"])                               # incl. bias row
+        mm(ws.ga_T, t["dg2"], out=G["critic.l2.wt"])                               # incl. bias row
         mm(t["dg2"], self._c2_top_t, out=t["dg1"])
         K.relu_bn_backward_lin(n["dg1"], n["ga"], n["zc"], mu, inv, nP["critic.bn1.weight"], n["dzc"],
                                nG["critic.bn1.weight"], nG["critic.bn1.bias"], s, nG["critic.l1.wt"])
@@ -298,7 +298,7 @@ class FastDDPG:
                               nP["actor.l3.wt"], nG["actor.l3.wt"], n["dx2"], ws.actor_scale)  # eq. 21
         K.relu_bn_backward(n["dx2"], n["x2"], n["z2"], mu2, inv2, nP["actor.bn2.weight"], n["dz2"],
                            nG["actor.bn2.weight"], nG["actor.bn2.bias"])
-        mm(t["x1"].t(), t["dz2"], out=G["actor.l2.wt"])
+        mm(ws.x1_T, t["dz2"], out=G["actor.l2.wt"])
         mm(t["dz2"], self._a2_t, out=t["dx1"])
         K.relu_bn_backward_lin(n["dx1"], n["x1"], n["z1"], mu1, inv1, nP["actor.bn1.weight"], n["dz1"],
                                nG["actor.bn1.weight"], nG["actor.bn1.bias"], s, nG["actor.l1.wt"])
@@ -336,6 +336,7 @@ class _Workspace:
         with torch.inference_mode(False):  # ordinary tensors, usable with or without inference mode
             self.t = {k: torch.ones(shape, dtype=dtype) for k, shape in shapes.items()}
         self.n = {k: v.numpy() for k, v in self.t.items()}
+        self.ga_T, self.x1_T = self.t["ga"].t(), self.t["x1"].t()   # for the weight gradients
         f = self.n["y"].dtype.type
         #: (mean, variance, 1/σ) of each batch norm use
         self.stats = {k: tuple(np.zeros(h, f) for _ in range(3)) for k, h in (
