@@ -76,12 +76,28 @@ def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers
     return cells
 
 
-def build_controller(cell: Cell, profile: Profile) -> Any:
+#: where a run keeps its trained DDPG agents (``cache_dir``): the pretrained plant_change variant
+#: then loads the siso agent of the same seed instead of training it again, and a resumed run
+#: reloads the agents an interrupted one had finished training.  Not committed (checkpoints).
+AGENTS_DIR = "ddpg_agents"
+
+
+def build_controller(cell: Cell, profile: Profile, out: str | Path | None = None) -> Any:
     import plants
     from controllers import make_controller
     case = plants.make_case(cell.case, seed=cell.seed)
     reg, _ = controller_entry(cell.controller)
-    return case, make_controller(reg, case, **profile.controller_config(cell.controller, cell.seed))
+    config = profile.controller_config(cell.controller, cell.seed)
+    if reg == "ddpg" and out is not None:
+        config.setdefault("cache_dir", str(Path(out) / AGENTS_DIR))
+    return case, make_controller(reg, case, **config)
+
+
+def _cell_order(cell: Cell) -> tuple:
+    """DDPG cells first (they train for minutes, so the pool does not end on one straggler);
+    siso's before ``ddpg_pretrained`` (which reuses the siso agent of its seed), that last."""
+    ddpg = cell.controller.startswith("ddpg")
+    return (not ddpg, cell.controller == "ddpg_pretrained", CASE_NAMES.index(cell.case), cell.seed)
 
 
 def run_cell(cell: Cell, profile_name: str, out: str) -> dict[str, Any]:
@@ -91,7 +107,7 @@ def run_cell(cell: Cell, profile_name: str, out: str) -> dict[str, Any]:
     from .runner import run_closed_loop
     profile = get_profile(profile_name)
     t0 = time.perf_counter()
-    case, ctrl = build_controller(cell, profile)
+    case, ctrl = build_controller(cell, profile, out)
     prep = ctrl.prepare(progress=False) or {}
     prep_s = time.perf_counter() - t0
     traj = run_closed_loop(case, ctrl, seed=cell.seed, name=cell.controller)
@@ -182,8 +198,7 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     t0 = time.perf_counter()
     failed: list[tuple[str, str]] = []
     bar = _progress(len(cells), len(cells) - len(todo), progress)
-    # long cells first (DDPG trains), so the pool does not end on one straggler
-    todo.sort(key=lambda c: (not c.controller.startswith("ddpg"), c.case != "plant_change"))
+    todo.sort(key=_cell_order)
     try:
         if jobs == 1:
             for cell in todo:
