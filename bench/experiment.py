@@ -83,12 +83,15 @@ AGENTS_DIR = "ddpg_agents"
 
 
 def build_controller(cell: Cell, profile: Profile, out: str | Path | None = None) -> Any:
+    import dataclasses
+
     import plants
-    from controllers import make_controller
+    from controllers import controller_class, make_controller
     case = plants.make_case(cell.case, seed=cell.seed)
     reg, _ = controller_entry(cell.controller)
     config = profile.controller_config(cell.controller, cell.seed)
-    if reg == "ddpg" and out is not None:
+    options = {f.name for f in dataclasses.fields(controller_class(reg).config_class)}  # type: ignore[attr-defined]
+    if out is not None and "cache_dir" in options:
         config.setdefault("cache_dir", str(Path(out) / AGENTS_DIR))
     return case, make_controller(reg, case, **config)
 
