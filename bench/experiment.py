@@ -135,6 +135,14 @@ def _describe(ctrl: Any) -> Any:
         return {"error": repr(exc)}
 
 
+def _warm_up_ddpg() -> None:
+    """Compile the DDPG kernels once here, so parallel workers load numba's cache rather than
+    writing it at the same time."""
+    from controllers.ddpg.fast import warm_up_kernels
+    _single_thread()
+    warm_up_kernels()
+
+
 def _single_thread() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if "torch" in sys.modules:
@@ -202,6 +210,8 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     failed: list[tuple[str, str]] = []
     bar = _progress(len(cells), len(cells) - len(todo), progress)
     todo.sort(key=_cell_order)
+    if jobs > 1 and any(controller_entry(c.controller)[0] == "ddpg" for c in todo):
+        _warm_up_ddpg()
     try:
         if jobs == 1:
             for cell in todo:

@@ -36,7 +36,7 @@ import torch
 from . import kernels as K
 from .networks import Actor, Batch, Critic, init_networks
 
-__all__ = ["FastDDPG", "LAYOUT_DOC"]
+__all__ = ["FastDDPG", "LAYOUT_DOC", "warm_up_kernels"]
 
 LAYOUT_DOC = """flat layout (in this order); 'wt' = weight transposed, (in, out), with the bias as last row
   actor:  l1.wt (ns, h1) | bn1.weight, bn1.bias (h1) | l2.wt (h1, h2) | bn2.weight, bn2.bias (h2) | l3.wt (h2+1, nu)
@@ -346,3 +346,24 @@ class _Workspace:
         self.unbias = f(B / (B - 1) if B > 1 else 1.0)   # running variance is the unbiased one
         self.loss_scale = f(2.0 / B)                       # ∂ mean((Q − y)²)/∂Q = 2(Q − y)/B
         self.actor_scale = f(-0.5 / B)                     # c of eq. 21's surrogate (kernels.actor_head_backward)
+
+
+def warm_up_kernels() -> float:
+    """Compile every kernel specialisation that training and acting use — or load it from numba's
+    on-disk cache — in this process; returns the seconds it took.  ``bench`` calls it once before
+    starting its worker processes, so they load the cache instead of compiling it concurrently
+    (numba's cache is not guarded against simultaneous writers)."""
+    import time
+
+    from .config import DDPGConfig
+    from .replay import ReplayMemory
+    t0 = time.perf_counter()
+    cfg = DDPGConfig("quick", hidden=(8, 6))                    # the sizes do not change the compiled code
+    gen = torch.Generator().manual_seed(0)
+    learner = FastDDPG(2, 1, cfg, gen)
+    replay = ReplayMemory(64, 2, 1, gen)
+    replay.data.uniform_(-1, 1, generator=gen)
+    replay.size = 64
+    learner.update(replay.sample(cfg.batch_size))              # minibatches are strided views, as in training
+    learner.policy(torch.zeros(1, 2))
+    return time.perf_counter() - t0
