@@ -274,6 +274,28 @@ def test_numpy_policy_matches_torch_policy():
     assert np.allclose(pol_fast(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
 
 
+def test_state_clip_in_numpy_and_torch_policy():
+    cfg = DDPGConfig(seed=0)
+    case = plants.make_case("mimo")
+    sc = Scaling.for_plant(case.plant, include_disturbances=False, clip=2.0)
+    fast = FastDDPG(sc.ns, sc.nu, cfg, torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(20):
+        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    pol_fast = NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)
+    pol = NumpyPolicy(fast.folded_actor(), sc)
+    y, ysp = np.array([40.0, -30.0]), np.array([2.0, 2.5])     # y far outside [0, 5]²: clipped to [-2.5, 7.5]
+    s = sc.state(y, ysp)
+    assert np.allclose(s, [2.0, -2.0, -0.2, 0.0])
+    assert np.allclose(sc.obs(np.concatenate([y, ysp])), s)
+    z = fast.policy(torch.as_tensor(s, dtype=torch.float32)[None])[0].numpy()
+    for p in (pol, pol_fast):
+        assert np.allclose(p(y, ysp), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+        assert np.allclose(p(y, ysp), p(np.array([7.5, -2.5]), ysp), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="state_clip"):
+        DDPGConfig(state_clip=0.0)
+
+
 def test_training_is_reproducible():
     kw = dict(profile="quick", seed=5, train_steps=400, warmup_steps=100)
     a, b = make_controller("ddpg", "siso", **kw), make_controller("ddpg", "siso", **kw)

@@ -46,9 +46,11 @@ class Scaling:
     u_half: np.ndarray
     ny: int
     nd: int
+    #: network inputs are clipped to ``[−clip, clip]`` (``None``: not clipped; ``DDPGConfig.state_clip``)
+    clip: float | None = None
 
     @classmethod
-    def for_plant(cls, plant, include_disturbances: bool) -> "Scaling":
+    def for_plant(cls, plant, include_disturbances: bool, clip: float | None = None) -> "Scaling":
         lo, hi = STATE_RANGES.get(plant.name, (list(plant.y_min), list(plant.y_max)))
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         parts_lo, parts_hi = [lo, lo], [hi, hi]
@@ -59,7 +61,7 @@ class Scaling:
             nd = plant.nd
         slo, shi = np.concatenate(parts_lo), np.concatenate(parts_hi)
         u_min, u_max = np.asarray(plant.u_min, float), np.asarray(plant.u_max, float)
-        return cls((slo + shi) / 2, (shi - slo) / 2, (u_min + u_max) / 2, (u_max - u_min) / 2, plant.ny, nd)
+        return cls((slo + shi) / 2, (shi - slo) / 2, (u_min + u_max) / 2, (u_max - u_min) / 2, plant.ny, nd, clip)
 
     @property
     def ns(self) -> int:
@@ -72,11 +74,21 @@ class Scaling:
     def state(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
         """Physical ``⟨y, y_sp[, d]⟩`` → normalised state."""
         parts = [y, y_sp] if self.nd == 0 else [y, y_sp, d]
-        return (np.concatenate(parts) - self.s_centre) / self.s_half
+        return self._clip((np.concatenate(parts) - self.s_centre) / self.s_half)
+
+    def _clip(self, s: np.ndarray) -> np.ndarray:
+        return s if self.clip is None else np.clip(s, -self.clip, self.clip)
+
+    @property
+    def x_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The input clip in physical units (``None`` if not clipped)."""
+        if self.clip is None:
+            return None
+        return self.s_centre - self.clip * self.s_half, self.s_centre + self.clip * self.s_half
 
     def obs(self, obs: np.ndarray) -> np.ndarray:
         """A ``ProcessControlEnv`` observation (same layout) → normalised state."""
-        return (np.asarray(obs, dtype=float) - self.s_centre) / self.s_half
+        return self._clip((np.asarray(obs, dtype=float) - self.s_centre) / self.s_half)
 
     def to_phys(self, z: np.ndarray) -> np.ndarray:
         return self.u_mid + self.u_half * z
@@ -86,7 +98,7 @@ class Scaling:
 
     def to_dict(self) -> dict:
         return {k: np.asarray(getattr(self, k)).tolist() for k in ("s_centre", "s_half", "u_mid", "u_half")} | {
-            "ny": self.ny, "nd": self.nd}
+            "ny": self.ny, "nd": self.nd, "clip": self.clip}
 
 
 class LearningSwitch:
@@ -187,6 +199,8 @@ class NumpyPolicy:
             self.W2, self.b2 = np.ascontiguousarray(W2.T, f32), b2.astype(f32)
             self.W3, self.b3 = np.ascontiguousarray(W3u.T, f32), b3u.astype(f32)
         self.nd = scaling.nd
+        xb = scaling.x_bounds
+        self._xlo, self._xhi = (None, None) if xb is None else (xb[0].astype(f32), xb[1].astype(f32))
         self._x = np.empty(scaling.ns, dtype=f32)
         self._ny = scaling.ny
 
@@ -196,6 +210,8 @@ class NumpyPolicy:
         x[ny:2 * ny] = y_sp
         if self.nd:
             x[2 * ny:] = d
+        if self._xlo is not None:
+            np.clip(x, self._xlo, self._xhi, out=x)
         h = x @ self.W1
         h += self.b1
         np.maximum(h, 0.0, out=h)

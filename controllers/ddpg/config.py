@@ -63,6 +63,8 @@ class DDPGConfig:
 
     # --- state (§3.1, §8.4) ------------------------------------------------------------------
     include_disturbances: bool = False  # §8.4: append measured disturbances d to ⟨y, y_sp⟩ (hvac)
+    state_clip: float | None = None   # ours: clip the normalised network inputs to [−state_clip, state_clip]
+                                      #   (None: unclipped; the plant ranges are then ±1)
 
     # --- training budget (§4, §8.1) ----------------------------------------------------------
     train_steps: int = 300_000        # ours (the paper gives no E): env steps incl. warm-up
@@ -146,6 +148,8 @@ class DDPGConfig:
             raise ValueError(f"hidden must be two positive layer sizes, got {self.hidden!r}")
         if self.switch_statistic not in ("mean", "abs"):
             raise ValueError(f"switch_statistic={self.switch_statistic!r} is unknown; allowed: ['abs', 'mean']")
+        if self.state_clip is not None and not (isinstance(self.state_clip, (int, float)) and self.state_clip > 0):
+            raise ValueError(f"state_clip must be > 0 or None, got {self.state_clip!r}")
         if not self.switch_off < self.switch_on:
             raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
 
@@ -183,6 +187,11 @@ class DDPGConfig:
 #:     tracking); the pretrained variant starts the online run with an empty replay memory
 #:     (``online_fresh_replay``; with the 60 000 siso transitions kept, 3000 s of new-plant data
 #:     are 5 % of the memory and the agent does not re-learn);
+#:   * ``state_clip`` None → 2: network inputs clipped to ±2 normalised units (critic
+#:     stabilisation; mimo: when the actor saturates the outputs reach ≈ ±40, inputs ≈ ±17
+#:     normalised, and the critic diverged — Q(s, μ(s)) +1960 at 60 k steps against a discounted
+#:     return of −372 and a maximum possible +100 (γ = 0.95: TD error RMS 10³–7·10³); with the
+#:     clip Q(s, μ(s)) stays in [−35, −9] and TD RMS in 6–25.  No effect on siso: inputs stay in ±1.5);
 #:   * hvac (``CASE_PROFILES``): reward eq. 17 instead of eq. 18, and the measured disturbances
 #:     in the state (§8.4) — on the training-episode validation the polar reward did not learn.
 #: All other Table 1 values — n = 32, Adam 1e−4/1e−4, L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
@@ -197,6 +206,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "online_updates_per_step": 5,
         "online_noise_sigma": 0.05,
         "online_fresh_replay": True,
+        "state_clip": 2.0,
     },
     "quick": {
         "warmup_steps": 200,

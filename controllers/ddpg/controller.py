@@ -60,7 +60,7 @@ class DDPGController(Controller):
         self.reward_name = config.reward or case.reward
         from plants.rewards import REWARDS
         self._reward = REWARDS[self.reward_name]
-        self.scaling = Scaling.for_plant(case.plant, config.include_disturbances)
+        self.scaling = Scaling.for_plant(case.plant, config.include_disturbances, config.state_clip)
         self.agent: DDPGAgent | None = None
         self.policy = None
         self.train_info: dict[str, Any] = {}

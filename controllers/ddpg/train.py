@@ -58,7 +58,8 @@ def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed:
 
 
 def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None = None, progress: bool = False,
-                  validate_every: int = 0, desc: str | None = None) -> dict[str, Any]:
+                  validate_every: int = 0, desc: str | None = None,
+                  on_validate: Any = None) -> dict[str, Any]:
     """Train ``agent`` for ``steps`` env steps (default ``cfg.train_steps``, warm-up included).
 
     Returns ``{"train_steps", "train_s", "updates", "episodes", "learning_curve": [...],
@@ -109,6 +110,8 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         if validate_every and step % validate_every == 0 and not warm:
             v = validate(agent, case, cfg, reward)
             v["step"] = step
+            if on_validate is not None:   # diagnostics hook: extra entries for this validation
+                v.update(on_validate(agent, step))
             vals.append(v)
         if cfg.max_train_seconds is not None and time.perf_counter() - t0 > cfg.max_train_seconds:
             break
