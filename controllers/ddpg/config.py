@@ -181,8 +181,10 @@ class DDPGConfig:
 #:   * ``warmup_steps`` 50 000 → 5 000 random-action steps before the first update (budget);
 #:   * ``train_steps`` 300 000 → 60 000 env steps in total, warm-up included (budget; the paper
 #:     gives no number of episodes);
-#:   * plant_change online learning: ``online_updates_per_step`` 1 → 5 minibatch updates per plant
-#:     step (budget: 6000 s of plant time); ``online_noise_sigma`` 0.2 → 0.05 (with 0.2 the
+#:   * plant_change online learning: ``online_updates_per_step`` 1 → 10 minibatch updates per plant
+#:     step (budget: 6000 s of plant time; chosen on online runs at the tuning setpoints 1, 4, 6, 8 %
+#:     with seeds 0, 1 — never the evaluation setpoint 2 — where t_learn was reached in 3/8 runs
+#:     with 5, 6/8 with 10 and 5/8 with 20 updates, t_recover in 1/8, 6/8 and 4/8); ``online_noise_sigma`` 0.2 → 0.05 (with 0.2 the
 #:     exploration alone moves the moisture by ≈ ±0.7 %, 7ε, so the §8.6 switch can never see
 #:     tracking); the pretrained variant starts the online run with an empty replay memory
 #:     (``online_fresh_replay``; with the 60 000 siso transitions kept, 3000 s of new-plant data
@@ -203,7 +205,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "standard": {
         "warmup_steps": 5_000,
         "train_steps": 60_000,
-        "online_updates_per_step": 5,
+        "online_updates_per_step": 10,
         "online_noise_sigma": 0.05,
         "online_fresh_replay": True,
         "state_clip": 2.0,
