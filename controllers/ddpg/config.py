@@ -195,9 +195,11 @@ class DDPGConfig:
 #:     return of −372 and a maximum possible +100 (γ = 0.95: TD error RMS 10³–7·10³); with the
 #:     clip Q(s, μ(s)) stays in [−35, −9] and TD RMS in 6–25.  No effect on siso: inputs stay in ±1.5);
 #:   * hvac (``CASE_PROFILES``): reward eq. 17 instead of eq. 18, and the measured disturbances
-#:     in the state (§8.4) — on the training-episode validation the polar reward did not learn.
+#:     in the state (§8.4) — on the training-episode validation the polar reward did not learn;
+#:   * mimo and hvac (``CASE_PROFILES``): γ 0.99 → 0.95 (faster convergence of the critic's value
+#:     scale with τ = 1e−3; see there).
 #: All other Table 1 values — n = 32, Adam 1e−4/1e−4, L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
-#: γ = 0.99 — and the §5 networks are kept.
+#: γ = 0.99 on siso/plant_change — and the §5 networks are kept.
 #:
 #: ``quick`` — seconds, for CI and smoke tests; small budgets only, not expected to learn.
 PROFILES: dict[str, dict[str, Any]] = {
@@ -222,9 +224,15 @@ PROFILES: dict[str, dict[str, Any]] = {
 CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {},
     "standard": {
+        # γ 0.99 → 0.95: the critic's value scale converges with time constant ≈ 1/(τ(1 − γ)) updates
+        # = 10⁵ at γ = 0.99 (> the 55 000 updates; at 60 k steps Q(s, μ(s)) was −9…−136 against
+        # discounted returns −85…−240), 2·10⁴ at 0.95; the 20-step horizon still spans the response
+        # the reward sees.  Validation tail error at 60 k steps, seeds 0/1/2: 19.0/27.5/9.3ε → 15.7/19.5/9.7ε
+        "mimo": {"gamma": 0.95},
         # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
-        # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors
-        "hvac": {"reward": "linear", "include_disturbances": True},
+        # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors.  γ 0.99 → 0.95 (as mimo):
+        # validation tail error at 60 k steps, seeds 0/1/2: 5.8/11.1/14.2ε → 4.5/7.5/13.6ε
+        "hvac": {"reward": "linear", "include_disturbances": True, "gamma": 0.95},
     },
     "quick": {},
 }
