@@ -389,6 +389,22 @@ def test_cache_dir_reuses_training(tmp_path):
     assert "loaded_checkpoint" not in c.prepare()
 
 
+def test_pretrained_online_run_same_whether_trained_here_or_loaded(tmp_path):
+    # bench's ddpg_pretrained loads the siso agent from cache_dir when the siso cell ran first;
+    # run alone it trains in-process — the online run must not depend on which
+    kw = dict(profile="quick", seed=1, variant="pretrained", train_steps=300, warmup_steps=100,
+              online_updates_per_step=2)
+    case = _short_plant_change()
+    here = make_controller("ddpg", case, **kw)
+    here.prepare()
+    make_controller("ddpg", "siso", **{k: v for k, v in kw.items() if k != "variant"},
+                    cache_dir=str(tmp_path)).prepare()
+    loaded = make_controller("ddpg", case, **kw, cache_dir=str(tmp_path))
+    assert "loaded_checkpoint" in loaded.prepare()
+    ta, tb = run_closed_loop(case, here, seed=0), run_closed_loop(case, loaded, seed=0)
+    assert np.array_equal(ta.u, tb.u) and np.array_equal(ta.y, tb.y)
+
+
 @pytest.mark.parametrize("variant", ["online", "pretrained"])
 def test_plant_change_online_learning_runs(variant):
     case = _short_plant_change()

@@ -247,6 +247,17 @@ class DDPGAgent:
         self.noise = OUNoise(nu, cfg.noise_theta, cfg.noise_sigma, self.rng)
         self.updates = 0
 
+    def reseed(self, stream: int) -> None:
+        """Restart the random streams (minibatch sampling, noise, warm-up actions) from
+        ``(cfg.seed, stream)``.  The pretrained plant_change variant does this when its online run
+        starts, so it draws the same numbers whether its siso training ran in this process or was
+        loaded from a checkpoint (``cache_dir``)."""
+        ss = np.random.SeedSequence([self.cfg.seed, int(stream)])
+        t_seed, n_seed = (int(c.generate_state(1)[0]) for c in ss.spawn(2))
+        self.torch_gen.manual_seed(t_seed)            # shared with the replay memory
+        self.rng = np.random.default_rng(n_seed)
+        self.noise.rng = self.rng
+
     # --- acting -----------------------------------------------------------------------------
     def policy_z(self, s: np.ndarray) -> np.ndarray:
         """Deterministic μ(s), normalised units, for one normalised state (torch, eval mode)."""

@@ -127,8 +127,10 @@ class DDPGController(Controller):
             self.agent.noise.sigma = sigma
             self._t_online = 0
             self._warmup_left = cfg.online_warmup_steps if cfg.variant == "online" else 0
-            if cfg.variant == "pretrained" and cfg.online_fresh_replay:
-                self.agent.replay.clear()
+            if cfg.variant == "pretrained":
+                self.agent.reseed(stream=1)   # same online run whether trained here or loaded
+                if cfg.online_fresh_replay:
+                    self.agent.replay.clear()
             self._online_updates = 0
             self._online_stored = 0
             self._learn_s = 0.0
