@@ -49,13 +49,15 @@ def _run(case_name: str, seed: int, **cfg) -> tuple[dict, dict]:
 
 
 #: Known result (the finding, not hidden): with the standard profile these cases do not reach 2ε.
-#: mimo — training return improves until ≈ 25 k steps, then diverges; evaluation offset 3.0–5.4
-#: (60–108ε) over 3 seeds, and no variant tried (noise 0.2/0.05/0.02, 600-step episodes, 100 k
-#: steps, the paper profile) learned.  hvac — learning starts only after ≈ 50 k steps; offsets
-#: 2.5, 21, 3.3ε at 60 k steps.  The assertion stays: an XPASS means the agent got better.
+#: mimo — without the input clip the critic diverged (Q(s, μ(s)) +800…+2000 against returns
+#: −370…−730); with ``state_clip`` and γ = 0.95 it stays bounded but the policy's offset is 1.35,
+#: 1.36, 0.72 (27, 27, 14ε; seeds 0–2, 60 k steps).  hvac — the actor sits at the closed-valve bound
+#: until ≈ 45–50 k steps (the critic's ∂Q/∂a is negative even 25 °C below the setpoint), then
+#: learns for the last ≈ 10 k steps: offsets 0.97, 1.16, 1.02 °C (9.7, 11.6, 10.2ε).
+#: The assertion stays: an XPASS means the agent got better.
 KNOWN_FAILURES = {
-    "mimo": "finding: DDPG (Table 1) does not learn the ill-conditioned distillation column in the budget",
-    "hvac": "finding: DDPG learns the heating coil only partially in the budget (2.5–21ε)",
+    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (14–27ε)",
+    "hvac": "finding: DDPG learns the heating coil only partially in the budget (9.7–11.6ε)",
 }
 
 
