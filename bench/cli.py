@@ -63,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("paper", help="write the paper reproduction report from a run folder")
     pp.add_argument("run_dir")
     pp.add_argument("--out", default="paper", help="output folder (default paper/)")
+    pp.add_argument("--paper-run", default=None,
+                    help="also report a run of profile 'paper' (DDPG with Table 1 exactly), e.g. results/paper_ddpg")
     return p
 
 
@@ -159,7 +161,8 @@ def cmd_check(a: argparse.Namespace) -> int:
 def cmd_paper(a: argparse.Namespace) -> int:
     from .paper import write_paper_report
     run_dir = _run_folder(a.run_dir)
-    path = write_paper_report(run_dir, Path(a.out))
+    paper_run = _run_folder(a.paper_run) if a.paper_run else None
+    path = write_paper_report(run_dir, Path(a.out), paper_run=paper_run)
     print(f"wrote {path}")
     return 0
 

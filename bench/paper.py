@@ -119,7 +119,33 @@ def _analogy_table(df: pd.DataFrame, recs: list[dict[str, Any]]) -> str:
     return "\n".join(rows) + "\n"
 
 
-def write_paper_report(run_dir: str | Path, out: str | Path = "paper") -> Path:
+def _paper_settings_section(paper_run: Path, fig_out: Path) -> list[str]:
+    """DDPG with Table 1 exactly (a run of profile ``paper``): per case the verdict, and its curves."""
+    df = pd.read_csv(paper_run / "metrics.csv")
+    cfg = read_json(paper_run / "config.json")
+    rows = ["| case | DDPG, Table 1 settings | IAE norm | training steps | training s |", "|---|---|---|---|---|"]
+    for case, (title, _) in CLAIMS.items():
+        if math.isnan(_val(df, case, "ddpg", "offset_over_eps")):
+            continue
+        verdict = _verdict(df, case)
+        if case == "plant_change":
+            verdict += f"; offset/ε {fmt(_val(df, case, 'ddpg', 'offset_over_eps'), 1)}"
+        rows.append(f"| {title} | {verdict} | {fmt(_val(df, case, 'ddpg', 'iae_norm'), 3)} | "
+                    f"{_val(df, case, 'ddpg', 'train_steps'):.0f} | {_val(df, case, 'ddpg', 'train_s'):.0f} |")
+    seeds = sorted({int(s) for s in df.seed.unique()})
+    lines = ["## With the paper's settings (Table 1 exactly)", "",
+             f"From `{paper_run}` (profile `{cfg.get('profile')}`, DDPG only, seeds {seeds}); the table above "
+             "uses the `standard` profile, whose changes from Table 1 are listed in `controllers/ddpg/config.py`.", "",
+             "\n".join(rows), ""]
+    src = paper_run / "figures" / "ddpg_learning_curves.png"
+    if src.exists():
+        shutil.copyfile(src, fig_out / "paper_settings_learning_curves.png")
+        lines += ["![learning curves with Table 1 settings](figures/paper_settings_learning_curves.png)", ""]
+    return lines
+
+
+def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run: str | Path | None = None) -> Path:
+    """``paper_run``: optionally a run of profile ``paper`` (DDPG with Table 1) reported beside."""
     run_dir, out = Path(run_dir), Path(out)
     df = pd.read_csv(run_dir / "metrics.csv")
     cfg = read_json(run_dir / "config.json")
@@ -142,6 +168,8 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper") -> Path:
             ("Fig. 10 (case 2)", "mimo_response.png"), ("Figs. 11–12 (case 3)", "hvac_response.png"),
             ("Figs. 13–14 (case 4)", "plant_change_response.png"),
             ("Case 4 around the change", "plant_change_zoom.png")]
+    if paper_run is not None:
+        lines += _paper_settings_section(Path(paper_run), fig_out)
     lines += ["## Figures (ours, in the paper's order)", ""]
     for title, name in figs:
         if (fig_out / name).exists():

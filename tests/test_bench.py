@@ -129,6 +129,11 @@ def test_report_and_paper_are_written(run_dir, tmp_path):
     paper = (tmp_path / "paper" / "README.md").read_text()
     assert "7.1 Model" in paper and "7.5 Optimisation" in paper and "≈ 2700 s" in paper
     assert (tmp_path / "paper" / "figures" / "siso_response.png").exists()
+    # a second run reported as "the paper's settings" (here the same folder stands in for it)
+    assert main(["paper", str(run_dir), "--out", str(tmp_path / "p2"), "--paper-run", str(run_dir)]) == 0
+    p2 = (tmp_path / "p2" / "README.md").read_text()
+    assert "With the paper's settings (Table 1 exactly)" in p2 and "| Case 2, distillation column" in p2
+    assert (tmp_path / "p2" / "figures" / "paper_settings_learning_curves.png").exists()
 
 
 def test_failed_cell_is_reported_not_lost(tmp_path, monkeypatch, fake_registry):
