@@ -27,22 +27,29 @@ from .replay import ReplayMemory
 __all__ = ["benchmark_updates"]
 
 
-def _rate(learner, replay: ReplayMemory, seconds: float, batch: int) -> float:
+def _rates(learner, replay: ReplayMemory, seconds: float, batch: int, windows: int = 5) -> list[float]:
+    """Updates per second in ``windows`` consecutive windows of ``seconds / windows`` each (the
+    machine is shared: the median of several windows is steadier than one long average)."""
     for _ in range(20):
         learner.update(replay.sample(batch))
-    n, t0 = 0, time.perf_counter()
-    while True:
-        for _ in range(10):
-            learner.update(replay.sample(batch))
-        n += 10
-        dt = time.perf_counter() - t0
-        if dt >= seconds:
-            return n / dt
+    out = []
+    for _ in range(windows):
+        n, t0 = 0, time.perf_counter()
+        while True:
+            for _ in range(10):
+                learner.update(replay.sample(batch))
+            n += 10
+            dt = time.perf_counter() - t0
+            if dt >= seconds / windows:
+                out.append(n / dt)
+                break
+    return out
 
 
 def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[str, float]:
-    """Updates per second of the fast and the reference (autograd) implementation, ``seconds``
-    of each, and the median wall time of the numpy policy's action call in µs."""
+    """Updates per second of the fast and the reference (autograd) implementation — the median
+    of five windows over ``seconds`` of each, and the fast one's slowest and fastest window —
+    and the median wall time of the numpy policy's action call in µs."""
     from .controller import setup_torch
     setup_torch()
     cfg = DDPGConfig("paper")
@@ -56,8 +63,9 @@ def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[st
     ref = ReferenceDDPG(ns, nu, cfg, torch.Generator().manual_seed(1))
     for _ in range(300):
         fast.update(replay.sample(B))
-    fast_rate = _rate(fast, replay, seconds, B)
-    ref_rate = _rate(ref, replay, seconds, B)
+    fast_rates = _rates(fast, replay, seconds, B)
+    ref_rates = _rates(ref, replay, seconds, B)
+    fast_rate, ref_rate = float(np.median(fast_rates)), float(np.median(ref_rates))
 
     import plants
     plant = plants.make_plant("paper_machine")
@@ -71,7 +79,8 @@ def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[st
         t0 = clock()
         policy(y, ysp)
         ns_[i] = clock() - t0
-    return {"updates_per_s_fast": fast_rate, "updates_per_s_reference": ref_rate,
+    return {"updates_per_s_fast": fast_rate, "updates_per_s_fast_min": min(fast_rates),
+            "updates_per_s_fast_max": max(fast_rates), "updates_per_s_reference": ref_rate,
             "speedup": fast_rate / ref_rate, "act_us_median": float(np.median(ns_)) / 1e3,
             "act_us_p95": float(np.percentile(ns_, 95)) / 1e3, "batch_size": float(B), "threads": 1.0}
 
