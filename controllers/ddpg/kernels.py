@@ -19,8 +19,11 @@ Batch-norm semantics are those of ``networks.batch_norm``: mode 0 ``"train"`` = 
 (biased variance) and running statistics updated with the unbiased variance; 1 ``"batch"`` =
 batch statistics, running statistics untouched; 2 ``"eval"`` = running statistics.
 
-``fastmath`` allows re-association and FMA contraction but keeps NaN/inf semantics, so a
-diverging network still shows NaN rather than an arbitrary number.
+No ``fastmath``: with re-association or FMA contraction allowed, LLVM vectorises a loop
+differently for contiguous and strided arrays, so the rounding — and with it a whole DDPG
+training run — depended on which specialisations numba happened to have compiled or cached
+(a cold cache gave other results than a warm one).  IEEE arithmetic keeps every run identical;
+the loops are written so that the long ones vectorise anyway (the reduced index is the outer one).
 """
 from __future__ import annotations
 
@@ -32,10 +35,31 @@ __all__ = ["TRAIN", "BATCH", "EVAL", "lin_bn_relu", "bn_relu_head", "target_valu
 
 TRAIN, BATCH, EVAL = 0, 1, 2
 
-_jit = njit(cache=True, fastmath={"reassoc", "contract", "arcp", "nsz"}, nogil=True, boundscheck=False,
-            error_model="numpy")
+_jit = njit(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
 _0 = np.float32(0.0)
 _1 = np.float32(1.0)
+
+
+_L = 16  # partial sums of _dot
+
+
+@_jit
+def _dot(x, y, part):
+    """``Σ x[j]·y[j]`` in a fixed order — 16 interleaved partial sums, then their sum — which
+    vectorises without re-association and rounds the same for any memory layout."""
+    n = x.shape[0]
+    m = n - n % _L
+    for l in range(_L):
+        part[l] = _0
+    for j in range(0, m, _L):
+        for l in range(_L):
+            part[l] += x[j + l] * y[j + l]
+    total = part[0]
+    for l in range(1, _L):
+        total += part[l]
+    for j in range(m, n):
+        total += x[j] * y[j]
+    return total
 
 
 @_jit
@@ -97,12 +121,11 @@ def bn_relu_head(z, gamma, beta, rm, rv, out, mu, var, inv, mode, eps, momentum,
     _bn_forward_relu(z, gamma, beta, rm, rv, out, mu, var, inv, mode, eps, momentum, unbias)
     B = z.shape[0]
     C1, nu = W3.shape
+    C = C1 - 1
+    part = np.empty(_L, dtype=out.dtype)
     for i in range(B):
         for k in range(nu):
-            acc = W3[C1 - 1, k]
-            for j in range(C1 - 1):
-                acc += out[i, j] * W3[j, k]
-            head[i, col + k] = acc
+            head[i, col + k] = W3[C, k] + _dot(out[i, :C], W3[:C, k], part)
 
 
 @_jit
@@ -110,11 +133,12 @@ def target_value(u, W3, r, gamma, y):
     """Eq. 19's target ``y = r + γ·Q'``, with ``Q' = relu(u) @ W3`` (u (B, C) the target critic's
     second-layer pre-activation, W3 (C + 1, 1) bias last, r (B, 1))."""
     B, C = u.shape
+    g = np.empty(C, dtype=u.dtype)
+    part = np.empty(_L, dtype=u.dtype)
     for i in range(B):
-        acc = W3[C, 0]
         for j in range(C):
-            acc += max(u[i, j], _0) * W3[j, 0]
-        y[i] = r[i, 0] + gamma * acc
+            g[j] = max(u[i, j], _0)
+        y[i] = r[i, 0] + gamma * (W3[C, 0] + _dot(g, W3[:C, 0], part))
 
 
 @_jit
@@ -124,13 +148,11 @@ def critic_head_backward(u, W3, y, g2, G3, dg2, scale):
     ``G3 = g2ᵀ dQ`` (bias row included) and ``dg2 = (dQ W3ᵀ) ⊙ [u > 0]``."""
     B, C = u.shape
     dq = np.empty(B, dtype=u.dtype)
+    part = np.empty(_L, dtype=u.dtype)
     for i in range(B):
-        acc = W3[C, 0]
         for j in range(C):
-            g = max(u[i, j], _0)
-            g2[i, j] = g
-            acc += g * W3[j, 0]
-        dq[i] = scale * (acc - y[i])
+            g2[i, j] = max(u[i, j], _0)
+        dq[i] = scale * ((W3[C, 0] + _dot(g2[i, :C], W3[:C, 0], part)) - y[i])
     for j in range(C + 1):
         G3[j, 0] = _0
     for i in range(B):
@@ -199,14 +221,12 @@ def actor_head_backward(u2, c3, c2, p, col, x2, a3, Ga3, dx2, c):
     nu = a3.shape[1]
     dp = np.empty((B, nu), dtype=u2.dtype)
     w = np.empty(H, dtype=u2.dtype)
+    part = np.empty(_L, dtype=u2.dtype)
     for i in range(B):
         for j in range(H):
             w[j] = c3[j, 0] if u2[i, j] > 0 else _0
         for k in range(nu):
-            acc = _0
-            for j in range(H):
-                acc += w[j] * c2[col + k, j]
-            cg = c * acc
+            cg = c * _dot(w, c2[col + k, :H], part)
             dp[i, k] = cg + abs(cg) * p[i, col + k]
     acc3 = np.zeros((nu, H + 1), dtype=u2.dtype)
     for i in range(B):
