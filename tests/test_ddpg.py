@@ -94,6 +94,44 @@ def test_fast_update_equals_autograd_reference(ns, nu):
                 assert torch.allclose(st[net][k], v, rtol=1e-5, atol=1e-9), (target, net, k)
 
 
+def test_fast_update_is_bitwise_independent_of_memory_layout():
+    # the kernels are compiled per array layout; the rounding must not depend on it
+    cfg = DDPGConfig()
+    gen = torch.Generator().manual_seed(3)
+    rows = torch.randn(6, 32, 2 * 2 + 1 + 1, generator=gen)
+    a, b = (FastDDPG(2, 1, cfg, torch.Generator().manual_seed(0)) for _ in range(2))
+    for x in rows:                                  # strided views (as replay.sample) vs contiguous copies
+        a.update(Batch(s=x[:, :2], a=x[:, 2:3], r=x[:, 3:4], s2=x[:, 4:]))
+        b.update(Batch(*(t.contiguous() for t in (x[:, :2], x[:, 2:3], x[:, 3:4], x[:, 4:]))))
+    assert torch.equal(a.theta, b.theta) and torch.equal(a.theta_t, b.theta_t)
+
+
+_COLD_WARM = """
+import hashlib
+from controllers.ddpg.controller import setup_torch
+setup_torch()
+import plants
+from controllers import make_controller
+c = make_controller("ddpg", plants.make_case("mimo", seed=0), profile="quick", seed=0, train_steps=600)
+c.prepare()
+print(hashlib.sha256(c.agent.learner.theta.numpy().tobytes()).hexdigest())
+"""
+
+
+def test_training_is_identical_with_a_cold_and_a_warm_numba_cache(tmp_path):
+    # with fastmath kernels a run that compiled them gave other numbers than one that loaded them
+    # from numba's cache (CI's first run failed the regression check on it)
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    runs = [subprocess.run([sys.executable, "-c", _COLD_WARM], env=env, capture_output=True, text=True,
+                           timeout=300) for _ in range(2)]
+    for r in runs:
+        assert r.returncode == 0, r.stderr[-2000:]
+    assert runs[0].stdout.split()[-1] == runs[1].stdout.split()[-1]
+
+
 def test_fast_update_equals_reference_float32():
     cfg, ref, fast = _pair(2, 1, dtype=torch.float32)
     gen = torch.Generator().manual_seed(2)
