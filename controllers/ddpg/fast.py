@@ -19,12 +19,12 @@ targets (≈ 2 × 80 µs).  This path does only that:
   second layer, so ∂Q/∂a needs only that layer); ``torch.set_flush_denormal(True)`` is set by
   the controller (denormal floats appear as training proceeds and made the products ≈ 8× slower).
 
-Measured here (one thread, batch 32, siso sizes, minibatch sampling included; 1-s windows on a
-shared 2-core machine): the previous torch-ops version of this file median 528 updates/s
-(418–613), this one median 879 (715–995), the autograd reference median 251 (210–263);
-``python -m bench perf`` medians 820–918 in three runs.  Without sampling one update takes
-≈ 0.90–1.02 ms, of which the nine products ≈ 0.57 ms and the two Adam + soft-update passes
-≈ 0.16 ms (memory bound: ≈ 9 MB streamed); the kernels ≈ 0.13 ms.  Semantics (batch-norm modes, eq. 19–21, order of the updates) are those
+Measured here (one thread, batch 32, siso sizes, minibatch sampling included; twelve 1-s
+windows on a shared 2-core machine): the previous torch-ops version of this file median 641
+updates/s (564–668), this one median 942 (742–989), the autograd reference median 279 (211–312);
+``python -m bench perf``: median 858 (836–877).  Without sampling one update takes
+≈ 0.90–1.1 ms, of which the nine products ≈ 0.57 ms and the two Adam + soft-update passes
+≈ 0.16 ms (memory bound: ≈ 9 MB streamed); the kernels ≈ 0.15 ms.  Semantics (batch-norm modes, eq. 19–21, order of the updates) are those
 documented in ``networks.py``; ``tests/test_ddpg.py`` checks gradients, parameters, running
 statistics and targets after several updates against the autograd reference (float64: ≈ 1e−11
 relative; float32: 1e−5 absolute).
