@@ -14,7 +14,9 @@ import pandas as pd
 from bench.experiment import run_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
-SELECTION = ["--case", "siso", "--case", "hvac", "--controller", "pid", "--controller", "lmpc"]
+# six cells, the slowest (hvac nmpc, seconds) last: the interrupt always lands with work left
+SELECTION = ["--case", "siso", "--case", "hvac", "--controller", "pid", "--controller", "lmpc",
+             "--controller", "nmpc"]
 
 
 def _no_wall_times(df: pd.DataFrame) -> pd.DataFrame:
@@ -42,7 +44,7 @@ def test_sigint_then_rerun_finishes_the_rest_with_the_same_metrics(tmp_path):
     assert p.returncode == 130, err
     assert "rerun the same command to resume" in err and "Traceback" not in err
     done_before = {f.name: f.stat().st_mtime_ns for f in cells.glob("*.json")}
-    assert 1 <= len(done_before) < 4
+    assert 1 <= len(done_before) < 6
     assert not list(out.rglob("*.tmp*")), "no half-written files"
 
     p = _bench(out)
@@ -53,7 +55,8 @@ def test_sigint_then_rerun_finishes_the_rest_with_the_same_metrics(tmp_path):
         assert (cells / name).stat().st_mtime_ns == mtime, f"{name} was redone"
 
     ref = tmp_path / "uninterrupted"
-    res = run_benchmark("quick", ref, cases=["siso", "hvac"], controllers=["pid", "lmpc"], jobs=1, progress=False)
+    res = run_benchmark("quick", ref, cases=["siso", "hvac"], controllers=["pid", "lmpc", "nmpc"], jobs=1,
+                        progress=False)
     assert res["failed"] == []
     a = _no_wall_times(pd.read_csv(out / "metrics.csv"))
     b = _no_wall_times(pd.read_csv(ref / "metrics.csv"))
