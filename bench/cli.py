@@ -190,5 +190,7 @@ def _sigterm(signum, frame):  # pragma: no cover - turn SIGTERM into the SIGINT 
 
 
 if __name__ == "__main__":  # pragma: no cover
+    from .runner import on_sigint
     signal.signal(signal.SIGTERM, _sigterm)
+    signal.signal(signal.SIGINT, on_sigint)
     sys.exit(main())

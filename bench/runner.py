@@ -16,7 +16,19 @@ import numpy as np
 
 from controllers.base import Measurement
 
-__all__ = ["Trajectory", "run_closed_loop", "WARMUP_CALLS"]
+__all__ = ["Trajectory", "run_closed_loop", "WARMUP_CALLS", "on_sigint"]
+
+#: set by ``on_sigint`` (the ``python -m bench`` process's SIGINT handler).  A Ctrl-C that lands
+#: inside an IPOPT solve is caught by CasADi, which logs a warning and carries on — the interrupt
+#: would be lost and the run would go on — so the closed loop checks this after every action.
+_interrupted = False
+
+
+def on_sigint(signum: int, frame: Any) -> None:
+    """SIGINT handler: remember the interrupt, then interrupt as Python does."""
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
 
 #: act calls excluded from the timing statistics (first-call allocations, caches)
 WARMUP_CALLS = 5
@@ -129,6 +141,8 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
         t0 = clock()
         u = controller.act(m)
         act_ns[t] = clock() - t0
+        if _interrupted:
+            raise KeyboardInterrupt
         u_raw, u_applied, _ = plant.check_action(u)
         Y[t], X[t], U_raw[t], U[t] = plant.output(x) if measurement_noise else m.y, x, u_raw, u_applied
         x = plant.step(x, u_applied, dist[t], dist[t + 1])

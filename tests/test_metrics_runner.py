@@ -124,3 +124,29 @@ def test_runner_applies_plant_change_and_saves_atomically(tmp_path):
     assert back.events == [3000] and back.segments == [(0, 6000)]
     assert M.compute_metrics(back)["iae"] == M.compute_metrics(tr)["iae"]
     assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_runner_passes_on_an_interrupt_a_library_swallowed(monkeypatch):
+    # CasADi catches a Ctrl-C inside an IPOPT solve and carries on; bench's SIGINT handler leaves
+    # a flag that the closed loop checks after every action
+    from bench import runner
+    monkeypatch.setattr(runner, "_interrupted", False)
+    case = plants.make_case("siso")
+
+    class SwallowsInterrupt:
+        name = "swallow"
+        calls = 0
+
+        def act(self, m):
+            self.calls += 1
+            if self.calls == 10:
+                try:
+                    runner.on_sigint(2, None)     # what the handler does when Ctrl-C arrives here
+                except KeyboardInterrupt:
+                    pass                          # … and the library drops the exception
+            return np.array([10.0])
+
+    ctrl = SwallowsInterrupt()
+    with pytest.raises(KeyboardInterrupt):
+        run_closed_loop(case, ctrl)
+    assert ctrl.calls == 10
