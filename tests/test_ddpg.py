@@ -294,6 +294,24 @@ def test_profiles_and_overrides():
     assert not make_controller("ddpg", "siso", profile="quick").learns_online
 
 
+def test_noise_annealing_schedule():
+    """Table 1: constant σ.  With ``noise_sigma_final``: linear from σ at the end of the warm-up to
+    the final value at the last step, and the training loop applies it."""
+    from controllers.ddpg.train import noise_sigma_at
+    c = DDPGConfig("quick", warmup_steps=100, train_steps=1100)
+    assert all(noise_sigma_at(c, t, 1100) == 0.2 for t in (1, 100, 600, 1100))
+    c = DDPGConfig("quick", warmup_steps=100, train_steps=1100, noise_sigma_final=0.02)
+    assert noise_sigma_at(c, 50, 1100) == pytest.approx(0.2)
+    assert noise_sigma_at(c, 600, 1100) == pytest.approx(0.11)
+    assert noise_sigma_at(c, 1100, 1100) == pytest.approx(0.02)
+    ctrl = make_controller("ddpg", "siso", profile="quick", seed=0, warmup_steps=100, train_steps=400,
+                           noise_sigma_final=0.05)
+    ctrl.prepare()
+    assert ctrl.agent.noise.sigma == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="noise_sigma_final"):
+        DDPGConfig(noise_sigma_final=-0.1)
+
+
 # --- acting: numpy policy == torch policy, reproducibility -----------------------------------
 
 def test_numpy_policy_matches_torch_policy():
@@ -332,6 +350,29 @@ def test_state_clip_in_numpy_and_torch_policy():
         assert np.allclose(p(y, ysp), p(np.array([7.5, -2.5]), ysp), rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="state_clip"):
         DDPGConfig(state_clip=0.0)
+
+
+def test_error_state_in_numpy_and_torch_policy():
+    """§3.1's ⟨y, y − y_sp⟩: the second block is the error, centred at 0, half-width error_scale × the
+    output half-width, clipped like the rest; numpy (folded) and torch policies agree."""
+    cfg = DDPGConfig(seed=0)
+    case = plants.make_case("mimo")
+    sc = Scaling.for_plant(case.plant, include_disturbances=False, clip=2.0, state_error=True, error_scale=0.2)
+    fast = FastDDPG(sc.ns, sc.nu, cfg, torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(20):
+        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    y, ysp = np.array([2.2, 0.5]), np.array([2.0, 2.5])
+    s = sc.state(y, ysp)
+    # y: (2.2 − 2.5)/2.5, (0.5 − 2.5)/2.5; e = y − y_sp = [0.2, −2.0] over 0.2·2.5 = 0.5 → [0.4, −4 → −2]
+    assert np.allclose(s, [-0.12, -0.8, 0.4, -2.0])
+    assert np.allclose(sc.obs(np.concatenate([y, ysp])), s)
+    z = fast.policy(torch.as_tensor(s, dtype=torch.float32)[None])[0].numpy()
+    for p in (NumpyPolicy(fast.folded_actor(), sc), NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)):
+        assert np.allclose(p(y, ysp), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+    assert sc.to_dict()["error"] is True
+    with pytest.raises(ValueError, match="error_scale"):
+        DDPGConfig(error_scale=0.0)
 
 
 def test_training_is_reproducible():
@@ -379,6 +420,9 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
         make_controller("ddpg", "siso", checkpoint=str(tmp_path / "none.pt"), **kw).prepare()
     with pytest.raises(ValueError, match="state/action sizes"):
         load_checkpoint(path, case="siso", ns=5, nu=1, hidden=(400, 300))
+    # same sizes, other state layout (⟨y, y − y_sp⟩ vs ⟨y, y_sp⟩)
+    with pytest.raises(ValueError, match="state_error differs"):
+        make_controller("ddpg", "siso", checkpoint=path, state_error=True, **kw).prepare()
 
 
 # --- closed loop through the bench's runner ---------------------------------------------------

@@ -1,11 +1,13 @@
 """The DDPG agent: scaling to network units, networks + replay + noise, the §8.6 learning
 switch, and the numpy policy used for acting.
 
-State (§3.1, §8.4): ``s = ⟨y, y_sp⟩`` — optionally followed by the measured disturbances ``d``
+State (§3.1, §8.4): ``s = ⟨y, y_sp⟩`` — or, with ``state_error``, the paper's other example
+``⟨y, y − y_sp⟩`` (§3.1) — optionally followed by the measured disturbances ``d``
 (``include_disturbances``, heating coil).  Network inputs are ``(v − centre)/half_width`` per
 entry, with the plant's known ranges (ours; ``STATE_RANGES``): outputs *and* setpoints share the
-output range, so the tracking error stays a difference of two inputs; disturbances use their
-random-walk range.  Actions: ``u = u_mid + u_half·z`` with ``z`` the actor's linear output, so
+output range, so the tracking error stays a difference of two inputs; the error ``y − y_sp``
+(``state_error``) is centred at 0 with half-width ``error_scale`` × the output half-width;
+disturbances use their random-walk range.  Actions: ``u = u_mid + u_half·z`` with ``z`` the actor's linear output, so
 ``z = ±1`` are the bounds (eq. 21 is applied there).
 """
 from __future__ import annotations
@@ -48,12 +50,18 @@ class Scaling:
     nd: int
     #: network inputs are clipped to ``[−clip, clip]`` (``None``: not clipped; ``DDPGConfig.state_clip``)
     clip: float | None = None
+    #: the second block of the state is the error ``y − y_sp`` instead of ``y_sp`` (§3.1)
+    error: bool = False
 
     @classmethod
-    def for_plant(cls, plant, include_disturbances: bool, clip: float | None = None) -> "Scaling":
+    def for_plant(cls, plant, include_disturbances: bool, clip: float | None = None, state_error: bool = False,
+                  error_scale: float = 1.0) -> "Scaling":
         lo, hi = STATE_RANGES.get(plant.name, (list(plant.y_min), list(plant.y_max)))
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         parts_lo, parts_hi = [lo, lo], [hi, hi]
+        if state_error:   # y − y_sp: centre 0, half-width error_scale·(hi − lo)/2
+            half = float(error_scale) * (hi - lo) / 2
+            parts_lo[1], parts_hi[1] = -half, half
         nd = 0
         if include_disturbances:
             parts_lo.append(np.asarray(plant.d_min, float))
@@ -61,7 +69,8 @@ class Scaling:
             nd = plant.nd
         slo, shi = np.concatenate(parts_lo), np.concatenate(parts_hi)
         u_min, u_max = np.asarray(plant.u_min, float), np.asarray(plant.u_max, float)
-        return cls((slo + shi) / 2, (shi - slo) / 2, (u_min + u_max) / 2, (u_max - u_min) / 2, plant.ny, nd, clip)
+        return cls((slo + shi) / 2, (shi - slo) / 2, (u_min + u_max) / 2, (u_max - u_min) / 2, plant.ny, nd, clip,
+                   bool(state_error))
 
     @property
     def ns(self) -> int:
@@ -72,9 +81,9 @@ class Scaling:
         return self.u_mid.size
 
     def state(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
-        """Physical ``⟨y, y_sp[, d]⟩`` → normalised state."""
+        """Physical ``y``, ``y_sp`` (and ``d``) → normalised state."""
         parts = [y, y_sp] if self.nd == 0 else [y, y_sp, d]
-        return self._clip((np.concatenate(parts) - self.s_centre) / self.s_half)
+        return self.obs(np.concatenate(parts))
 
     def _clip(self, s: np.ndarray) -> np.ndarray:
         return s if self.clip is None else np.clip(s, -self.clip, self.clip)
@@ -86,9 +95,17 @@ class Scaling:
             return None
         return self.s_centre - self.clip * self.s_half, self.s_centre + self.clip * self.s_half
 
+    def features(self, obs: np.ndarray) -> np.ndarray:
+        """``⟨y, y_sp[, d]⟩`` (a ``ProcessControlEnv`` observation) → the state in physical units:
+        itself, or ``⟨y, y − y_sp[, d]⟩`` with ``error``."""
+        x = np.array(obs, dtype=float)
+        if self.error:
+            x[self.ny:2 * self.ny] = x[:self.ny] - x[self.ny:2 * self.ny]
+        return x
+
     def obs(self, obs: np.ndarray) -> np.ndarray:
-        """A ``ProcessControlEnv`` observation (same layout) → normalised state."""
-        return self._clip((np.asarray(obs, dtype=float) - self.s_centre) / self.s_half)
+        """A ``ProcessControlEnv`` observation ``⟨y, y_sp[, d]⟩`` → normalised state."""
+        return self._clip((self.features(obs) - self.s_centre) / self.s_half)
 
     def to_phys(self, z: np.ndarray) -> np.ndarray:
         return self.u_mid + self.u_half * z
@@ -98,7 +115,7 @@ class Scaling:
 
     def to_dict(self) -> dict:
         return {k: np.asarray(getattr(self, k)).tolist() for k in ("s_centre", "s_half", "u_mid", "u_half")} | {
-            "ny": self.ny, "nd": self.nd, "clip": self.clip}
+            "ny": self.ny, "nd": self.nd, "clip": self.clip, "error": self.error}
 
 
 class LearningSwitch:
@@ -178,7 +195,8 @@ class LearningSwitch:
 class NumpyPolicy:
     """The deterministic actor for acting: batch norm (eval mode), the input normalisation and
     the action scaling folded into three affine layers, evaluated in numpy float32:
-    ``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3`` with ``x = ⟨y, y_sp[, d]⟩`` in physical units."""
+    ``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3`` with ``x = ⟨y, y_sp[, d]⟩`` (``⟨y, y − y_sp[, d]⟩``
+    with ``Scaling.error``) in physical units."""
 
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], scaling: Scaling, folded: bool = False) -> None:
         """``layers``: the eval-mode actor as ``[(W, b)] × 3`` with ``W`` as (out, in), float64
@@ -203,11 +221,15 @@ class NumpyPolicy:
         self._xlo, self._xhi = (None, None) if xb is None else (xb[0].astype(f32), xb[1].astype(f32))
         self._x = np.empty(scaling.ns, dtype=f32)
         self._ny = scaling.ny
+        self._error = scaling.error
 
     def __call__(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
         x, ny = self._x, self._ny
         x[:ny] = y
-        x[ny:2 * ny] = y_sp
+        if self._error:
+            np.subtract(y, y_sp, out=x[ny:2 * ny])
+        else:
+            x[ny:2 * ny] = y_sp
         if self.nd:
             x[2 * ny:] = d
         if self._xlo is not None:

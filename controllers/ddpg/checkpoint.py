@@ -30,9 +30,10 @@ def save_checkpoint(path: str, *, agent_state: dict, config: dict, case: str, sc
     os.replace(tmp, path)
 
 
-def load_checkpoint(path: str, *, case: str, ns: int, nu: int, hidden: tuple[int, int]) -> dict[str, Any]:
-    """Read and validate a checkpoint for ``case`` with state size ``ns``, action size ``nu`` and
-    hidden layers ``hidden``."""
+def load_checkpoint(path: str, *, case: str, ns: int, nu: int, hidden: tuple[int, int],
+                    state_error: bool = False) -> dict[str, Any]:
+    """Read and validate a checkpoint for ``case`` with state size ``ns``, action size ``nu``,
+    hidden layers ``hidden`` and state layout ``⟨y, y_sp⟩`` (or ``⟨y, y − y_sp⟩``: ``state_error``)."""
     if not os.path.isfile(path):
         raise ValueError(f"DDPG checkpoint {path!r} does not exist")
     try:
@@ -54,4 +55,7 @@ def load_checkpoint(path: str, *, case: str, ns: int, nu: int, hidden: tuple[int
     if (got_ns, got_nu) != (ns, nu):
         raise ValueError(f"DDPG checkpoint {path!r} has state/action sizes ({got_ns}, {got_nu}), expected ({ns}, {nu}) "
                          "(e.g. include_disturbances differs)")
+    if bool(sc.get("error", False)) != bool(state_error):
+        want, got = ("⟨y, y − y_sp⟩", "⟨y, y_sp⟩") if state_error else ("⟨y, y_sp⟩", "⟨y, y − y_sp⟩")
+        raise ValueError(f"DDPG checkpoint {path!r} was trained on the state {got}, expected {want} (state_error differs)")
     return payload

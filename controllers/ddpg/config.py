@@ -56,6 +56,8 @@ class DDPGConfig:
 
     # --- exploration (§4, Alg. 1 lines 4, 8) -----------------------------------------------------
     noise_theta: float = 0.15         # OU mean reversion θ (Lillicrap; dt = 1 step)
+    noise_sigma_final: float | None = None  # ours: offline training anneals σ linearly from noise_sigma (end of
+                                      #   the warm-up) to this value (last step); None: constant σ (Table 1)
 
     # --- reward (§3.3) -----------------------------------------------------------------------
     reward: str | None = None         # "linear" (eq. 17) | "polar" (eq. 18); None → the case's
@@ -63,6 +65,9 @@ class DDPGConfig:
 
     # --- state (§3.1, §8.4) ------------------------------------------------------------------
     include_disturbances: bool = False  # §8.4: append measured disturbances d to ⟨y, y_sp⟩ (hvac)
+    state_error: bool = False         # §3.1: state ⟨y, y − y_sp⟩ (the paper's other example) instead of ⟨y, y_sp⟩
+    error_scale: float = 1.0          # ours: half-width of the normalised error y − y_sp, as a fraction of the
+                                      #   output range's half-width (with state_error)
     state_clip: float | None = None   # ours: clip the normalised network inputs to [−state_clip, state_clip]
                                       #   (None: unclipped; the plant ranges are then ±1)
 
@@ -136,12 +141,15 @@ class DDPGConfig:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{k} must be a non-negative integer, got {v!r}")
-        for k in ("actor_lr", "critic_lr", "tau", "gamma", "bn_eps", "adam_eps", "reward_c"):
+        for k in ("actor_lr", "critic_lr", "tau", "gamma", "bn_eps", "adam_eps", "reward_c", "error_scale"):
             v = getattr(self, k)
             if not isinstance(v, (int, float)) or not v > 0:
                 raise ValueError(f"{k} must be > 0, got {v!r}")
         if not 0 < self.tau <= 1 or not 0 < self.gamma < 1:
             raise ValueError(f"need 0 < tau ≤ 1 and 0 < gamma < 1, got tau={self.tau}, gamma={self.gamma}")
+        if self.noise_sigma_final is not None and not (isinstance(self.noise_sigma_final, (int, float))
+                                                       and self.noise_sigma_final >= 0):
+            raise ValueError(f"noise_sigma_final must be ≥ 0 or None, got {self.noise_sigma_final!r}")
         if self.noise_sigma < 0 or self.noise_theta < 0:
             raise ValueError(f"noise_sigma and noise_theta must be ≥ 0, got {self.noise_sigma}, {self.noise_theta}")
         if len(self.hidden) != 2 or any(int(h) < 1 for h in self.hidden):
@@ -176,11 +184,11 @@ class DDPGConfig:
 
 #: The profiles.  ``paper`` is Table 1 (the dataclass defaults) unchanged.
 #:
-#: ``standard`` — a budget that trains each (case, seed) in ≈ 2–2.5 min on one thread.  Every
+#: ``standard`` — a budget that trains each (case, seed) in ≈ 1.5 (siso) to ≈ 6 min (hvac) on one thread.  Every
 #: change from Table 1 / the paper defaults:
 #:   * ``warmup_steps`` 50 000 → 5 000 random-action steps before the first update (budget);
 #:   * ``train_steps`` 300 000 → 60 000 env steps in total, warm-up included (budget; the paper
-#:     gives no number of episodes);
+#:     gives no number of episodes); mimo 150 000 and hvac 250 000 (``CASE_PROFILES``);
 #:   * plant_change online learning: ``online_updates_per_step`` 1 → 10 minibatch updates per plant
 #:     step (budget: 6000 s of plant time; chosen on online runs at the tuning setpoints 1, 4, 6, 8 %
 #:     with seeds 0, 1 — never the evaluation setpoint 2 — where t_learn was reached in 3/8 runs
@@ -197,7 +205,9 @@ class DDPGConfig:
 #:   * hvac (``CASE_PROFILES``): reward eq. 17 instead of eq. 18, and the measured disturbances
 #:     in the state (§8.4) — on the training-episode validation the polar reward did not learn;
 #:   * mimo and hvac (``CASE_PROFILES``): γ 0.99 → 0.95 (faster convergence of the critic's value
-#:     scale with τ = 1e−3; see there).
+#:     scale with τ = 1e−3; see there); longer budgets (150 000 and 250 000 steps) with the
+#:     exploration σ annealed linearly from 0.2 to 0.02 over the training (``noise_sigma_final``;
+#:     Table 1 gives σ = 0.2 and no schedule) — selected on the training-episode validation.
 #: All other Table 1 values — n = 32, Adam 1e−4/1e−4, L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
 #: γ = 0.99 on siso/plant_change — and the §5 networks are kept.
 #:
@@ -228,11 +238,20 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # = 10⁵ at γ = 0.99 (> the 55 000 updates; at 60 k steps Q(s, μ(s)) was −9…−136 against
         # discounted returns −85…−240), 2·10⁴ at 0.95; the 20-step horizon still spans the response
         # the reward sees.  Validation tail error at 60 k steps, seeds 0/1/2: 19.0/27.5/9.3ε → 15.7/19.5/9.7ε
-        "mimo": {"gamma": 0.95},
+        #
+        # train_steps 60 000 → 150 000 and σ annealed 0.2 → 0.02 (``noise_sigma_final``): with a
+        # constant σ = 0.2 (stationary OU std 0.38 normalised, ≈ 9 kmol/min) the validation tail error
+        # plateaued at ≈ 3–4ε from 150 k steps on (300 k-step runs, seeds 0/1: 3.94/3.52ε at 150 k,
+        # 4.01/4.30ε at 300 k); with the annealing, at 150 k steps, seeds 0/2: 3.18/1.54ε.  250 k
+        # annealed steps were not better (seed 0: 6.2ε).
+        "mimo": {"gamma": 0.95, "train_steps": 150_000, "noise_sigma_final": 0.02},
         # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
         # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors.  γ 0.99 → 0.95 (as mimo):
         # validation tail error at 60 k steps, seeds 0/1/2: 5.8/11.1/14.2ε → 4.5/7.5/13.6ε
-        "hvac": {"reward": "linear", "include_disturbances": True, "gamma": 0.95},
+        # train_steps 60 000 → 250 000 and σ annealed 0.2 → 0.02: validation tail error seed 0:
+        # 1.75ε at 150 k, 1.09ε at 250 k annealed steps; seed 1: 2.70ε at 150 k.
+        "hvac": {"reward": "linear", "include_disturbances": True, "gamma": 0.95, "train_steps": 250_000,
+                 "noise_sigma_final": 0.02},
     },
     "quick": {},
 }

@@ -60,7 +60,8 @@ class DDPGController(Controller):
         self.reward_name = config.reward or case.reward
         from plants.rewards import REWARDS
         self._reward = REWARDS[self.reward_name]
-        self.scaling = Scaling.for_plant(case.plant, config.include_disturbances, config.state_clip)
+        self.scaling = Scaling.for_plant(case.plant, config.include_disturbances, config.state_clip,
+                                         config.state_error, config.error_scale)
         self.agent: DDPGAgent | None = None
         self.policy = None
         self.train_info: dict[str, Any] = {}
@@ -81,7 +82,7 @@ class DDPGController(Controller):
         checkpoint = cfg.checkpoint or (cached if cached and os.path.isfile(cached) else None)
         if checkpoint:
             payload = load_checkpoint(checkpoint, case=self._train_case_name(), ns=self.scaling.ns,
-                                      nu=self.scaling.nu, hidden=tuple(cfg.hidden))
+                                      nu=self.scaling.nu, hidden=tuple(cfg.hidden), state_error=self.scaling.error)
             try:
                 self.agent.load_state_dict(payload["agent"])
             except (KeyError, TypeError) as exc:

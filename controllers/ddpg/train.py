@@ -20,7 +20,18 @@ import numpy as np
 
 from .agent import DDPGAgent
 
-__all__ = ["train_offline", "validate"]
+__all__ = ["train_offline", "validate", "noise_sigma_at"]
+
+
+def noise_sigma_at(cfg, step: int, steps: int) -> float:
+    """Exploration σ at env step ``step`` of ``steps``: ``cfg.noise_sigma`` (Table 1), or with
+    ``cfg.noise_sigma_final`` linear from ``noise_sigma`` at the end of the warm-up to
+    ``noise_sigma_final`` at the last step."""
+    if cfg.noise_sigma_final is None:
+        return cfg.noise_sigma
+    span = max(1, steps - cfg.warmup_steps)
+    frac = min(1.0, max(0.0, (step - cfg.warmup_steps) / span))
+    return cfg.noise_sigma + (cfg.noise_sigma_final - cfg.noise_sigma) * frac
 
 
 def _make_env(case, cfg, reward: str):
@@ -82,8 +93,11 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         from tqdm.auto import tqdm
         bar = tqdm(total=steps, desc=desc or f"ddpg {case.name}", unit="step", mininterval=1.0, leave=False)
     step = 0
+    anneal = cfg.noise_sigma_final is not None
     for step in range(1, steps + 1):
         warm = step <= cfg.warmup_steps
+        if anneal and not warm:
+            agent.noise.sigma = noise_sigma_at(cfg, step, steps)
         z = agent.random_z() if warm else agent.policy_z(s) + agent.noise.sample()
         obs2, r, term, trunc, info = env.step(sc.to_phys(z))
         s2 = sc.obs(obs2)
