@@ -6,7 +6,7 @@ evaluated on the fixed scenario through the bench's runner:
     ``iae_norm`` with a 95 % bootstrap interval is printed (``-s`` shows it);
   * plant_change (online from scratch and pretrained on siso): ``t_learn`` and ``t_recover`` are
     printed beside the paper's ≈ 2700 s and ≈ 1500 s.
-Each (case, seed) trains for ≈ 2–4 min on one thread.
+Each (case, seed) trains for ≈ 1.5 (siso) to ≈ 6.5 min (hvac) on one thread.
 """
 from __future__ import annotations
 
@@ -48,23 +48,21 @@ def _run(case_name: str, seed: int, **cfg) -> tuple[dict, dict]:
     return info, m
 
 
-#: Known result (the finding, not hidden): with the standard profile these cases do not reach 2ε.
-#: mimo — without the input clip the critic diverged (Q(s, μ(s)) +800…+2000 against returns
-#: −370…−730); with ``state_clip`` and γ = 0.95 it stays bounded but the policy's offset is 1.35,
-#: 1.36, 0.72 (27, 27, 14ε; seeds 0–2, 60 k steps).  hvac — the actor sits at the closed-valve bound
-#: until ≈ 45–50 k steps (the critic's ∂Q/∂a is negative even 25 °C below the setpoint), then
-#: learns for the last ≈ 10 k steps: offsets 0.97, 1.16, 1.02 °C (9.7, 11.6, 10.2ε).
-#: The assertion stays: an XPASS means the agent got better.
+#: Known result (the finding, not hidden): with the standard profile mimo does not reach 2ε.
+#: Committed standard run (``results/reference``; 150 000 steps, σ annealed 0.2 → 0.02, γ = 0.95,
+#: input clip): offset/ε 3.93, 6.99, 6.35 for seeds 0–2 (worst segment; others 0.18–2.68).  Before:
+#: 60 000 steps with constant σ gave 25.0, 30.2, 16.0; without the input clip the critic diverged
+#: (Q(s, μ(s)) +800…+2000 against returns −370…−730).  hvac (250 000 steps, annealed σ) now learns:
+#: 2.03, 0.84, 1.52 (mean 1.46ε).  The assertion stays: an XPASS means the agent got better.
 KNOWN_FAILURES = {
-    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (14–27ε)",
-    "hvac": "finding: DDPG learns the heating coil only partially in the budget (9.7–11.6ε)",
+    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (3.9–7.0ε)",
 }
 
 
 @pytest.mark.parametrize("case_name", [
     "siso",
     pytest.param("mimo", marks=pytest.mark.xfail(reason=KNOWN_FAILURES["mimo"], strict=False)),
-    pytest.param("hvac", marks=pytest.mark.xfail(reason=KNOWN_FAILURES["hvac"], strict=False)),
+    "hvac",
 ])
 def test_standard_profile_learns(case_name):
     eps = float(np.max(plants.make_case(case_name).eps))
