@@ -242,14 +242,17 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # train_steps 60 000 → 150 000 and σ annealed 0.2 → 0.02 (``noise_sigma_final``): with a
         # constant σ = 0.2 (stationary OU std 0.38 normalised, ≈ 9 kmol/min) the validation tail error
         # plateaued at ≈ 3–4ε from 150 k steps on (300 k-step runs, seeds 0/1: 3.94/3.52ε at 150 k,
-        # 4.01/4.30ε at 300 k); with the annealing, at 150 k steps, seeds 0/2: 3.18/1.54ε.  250 k
-        # annealed steps were not better (seed 0: 6.2ε).
+        # 4.01/4.30ε at 300 k); with the annealing, at 150 k steps, seeds 0/1/2: 3.18/5.65/1.54ε.
+        # Not better, so not adopted (same validation): 250 k annealed steps (seed 0: 6.2ε); c = 10 in
+        # eq. 17 (4.9ε); Adam rates annealed to 10 % (seeds 0/1: 7.9/7.9ε); 2 updates per step
+        # (3.4/4.3ε); the §3.1 state ⟨y, y − y_sp⟩ (``state_error``; seed 1 annealed: 5.75ε).
         "mimo": {"gamma": 0.95, "train_steps": 150_000, "noise_sigma_final": 0.02},
         # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
         # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors.  γ 0.99 → 0.95 (as mimo):
         # validation tail error at 60 k steps, seeds 0/1/2: 5.8/11.1/14.2ε → 4.5/7.5/13.6ε
         # train_steps 60 000 → 250 000 and σ annealed 0.2 → 0.02: validation tail error seed 0:
-        # 1.75ε at 150 k, 1.09ε at 250 k annealed steps; seed 1: 2.70ε at 150 k.
+        # 1.75ε at 150 k, 1.09ε at 250 k annealed steps; seed 1: 2.70ε at 150 k.  ``state_error`` with
+        # the annealing was worse (seed 0, 150 k: 6.36ε).
         "hvac": {"reward": "linear", "include_disturbances": True, "gamma": 0.95, "train_steps": 250_000,
                  "noise_sigma_final": 0.02},
     },
