@@ -245,7 +245,9 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # 4.01/4.30ε at 300 k); with the annealing, at 150 k steps, seeds 0/1/2: 3.18/5.65/1.54ε.
         # Not better, so not adopted (same validation): 250 k annealed steps (seed 0: 6.2ε); c = 10 in
         # eq. 17 (4.9ε); Adam rates annealed to 10 % (seeds 0/1: 7.9/7.9ε); 2 updates per step
-        # (3.4/4.3ε); the §3.1 state ⟨y, y − y_sp⟩ (``state_error``; seed 1 annealed: 5.75ε).
+        # (3.4/4.3ε); the §3.1 state ⟨y, y − y_sp⟩ (``state_error``; seed 1 annealed: 5.75ε);
+        # 400-step training episodes (§8.1's advice for slow plants; seeds 0/1/2: 2.87/2.69/5.95ε,
+        # mean 3.84 against 3.46), 600-step (seed 1: 6.08ε).
         "mimo": {"gamma": 0.95, "train_steps": 150_000, "noise_sigma_final": 0.02},
         # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
         # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors.  γ 0.99 → 0.95 (as mimo):
