@@ -352,6 +352,27 @@ def test_state_clip_in_numpy_and_torch_policy():
         DDPGConfig(state_clip=0.0)
 
 
+def test_refresh_policy_in_place_equals_a_new_policy():
+    """The online learner refreshes its numpy policy in place after each update: same object,
+    same actions as a freshly folded policy; shape mismatches are refused."""
+    from controllers.ddpg.agent import DDPGAgent
+    case = plants.make_case("hvac")
+    sc = Scaling.for_plant(case.plant, include_disturbances=True)
+    agent = DDPGAgent(sc, DDPGConfig(seed=0))
+    pol = agent.numpy_policy()
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(5):
+        agent.learner.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    y, ysp, d = np.array([31.0]), np.array([33.0]), np.array([0.7, 75.0, 6.0])
+    before = pol(y, ysp, d)
+    same = agent.refresh_policy(pol)
+    assert same is pol
+    assert np.array_equal(same(y, ysp, d), agent.numpy_policy()(y, ysp, d))
+    assert not np.array_equal(same(y, ysp, d), before)
+    with pytest.raises(ValueError, match="do not match"):
+        pol.load_folded([(np.zeros((2, 2), np.float32), np.zeros(2, np.float32))] * 3)
+
+
 def test_error_state_in_numpy_and_torch_policy():
     """§3.1's ⟨y, y − y_sp⟩: the second block is the error, centred at 0, half-width error_scale × the
     output half-width, clipped like the rest; numpy (folded) and torch policies agree."""

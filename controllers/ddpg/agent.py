@@ -217,11 +217,22 @@ class NumpyPolicy:
             self.W2, self.b2 = np.ascontiguousarray(W2.T, f32), b2.astype(f32)
             self.W3, self.b3 = np.ascontiguousarray(W3u.T, f32), b3u.astype(f32)
         self.nd = scaling.nd
+        self.folded = bool(folded)
         xb = scaling.x_bounds
         self._xlo, self._xhi = (None, None) if xb is None else (xb[0].astype(f32), xb[1].astype(f32))
         self._x = np.empty(scaling.ns, dtype=f32)
         self._ny = scaling.ny
         self._error = scaling.error
+
+    def load_folded(self, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Overwrite the weights in place with ``FastDDPG.fold_numpy`` output of the same shapes.
+        The online learner refreshes its policy after every update; writing into the same buffers
+        keeps them resident in the cache (new arrays made the next ``act`` ≈ 40 µs slower)."""
+        for (W, b), dst in zip(layers, ((self.W1, self.b1), (self.W2, self.b2), (self.W3, self.b3))):
+            if W.shape != dst[0].shape or b.shape != dst[1].shape:
+                raise ValueError(f"folded layer shapes {W.shape}, {b.shape} do not match {dst[0].shape}, {dst[1].shape}")
+            np.copyto(dst[0], W)
+            np.copyto(dst[1], b)
 
     def __call__(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
         x, ny = self._x, self._ny
@@ -303,6 +314,14 @@ class DDPGAgent:
             sd = {k: v.detach() for k, v in self.learner.actor.state_dict().items()}
             layers = [(W.double().numpy(), b.double().numpy()) for W, b in fold_actor(sd, self.cfg.bn_eps)]
         return NumpyPolicy(layers, self.scaling)
+
+    def refresh_policy(self, policy: NumpyPolicy | None) -> NumpyPolicy:
+        """The current actor as a ``NumpyPolicy``: written into ``policy``'s buffers when it came from
+        the fast implementation (same values as a new ``numpy_policy()``), else a new one."""
+        if policy is not None and isinstance(self.learner, FastDDPG) and policy.folded:
+            policy.load_folded(self.learner.fold_numpy(self.scaling))
+            return policy
+        return self.numpy_policy()
 
     # --- learning ---------------------------------------------------------------------------
     def store(self, s: np.ndarray, a: np.ndarray, r: float, s2: np.ndarray) -> bool:

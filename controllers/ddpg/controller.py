@@ -173,7 +173,7 @@ class DDPGController(Controller):
             n = agent.learn(cfg.online_updates_per_step)
             self._online_updates += n
             if n:
-                self.policy = agent.numpy_policy()
+                self.policy = agent.refresh_policy(self.policy)
         self.switch.update(m_next.y, y_sp)
         self._learn_s += time.perf_counter() - t0
 
