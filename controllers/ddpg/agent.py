@@ -7,8 +7,8 @@ State (§3.1, §8.4): ``s = ⟨y, y_sp⟩`` — or, with ``state_error``, the pa
 entry, with the plant's known ranges (ours; ``STATE_RANGES``): outputs *and* setpoints share the
 output range, so the tracking error stays a difference of two inputs; the error ``y − y_sp``
 (``state_error``) is centred at 0 with half-width ``error_scale`` × the output half-width;
-disturbances use their random-walk range.  Actions: ``u = u_mid + u_half·z`` with ``z`` the actor's linear output, so
-``z = ±1`` are the bounds (eq. 21 is applied there).
+disturbances use their random-walk range.  Actions: ``u = u_mid + u_half·z`` with ``z`` the
+actor's linear output, so ``z = ±1`` are the bounds (eq. 21 is applied there).
 """
 from __future__ import annotations
 
@@ -226,8 +226,9 @@ class NumpyPolicy:
 
     def load_folded(self, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
         """Overwrite the weights in place with ``FastDDPG.fold_numpy`` output of the same shapes.
-        The online learner refreshes its policy after every update; writing into the same buffers
-        keeps them resident in the cache (new arrays made the next ``act`` ≈ 40 µs slower)."""
+        The online learner refreshes its policy after every update; reusing the buffers avoids a
+        new ≈ 0.5 MB policy per update (online ``act`` median 53–57 → ≈ 50 µs; the rest is the
+        cache the updates evict)."""
         for (W, b), dst in zip(layers, ((self.W1, self.b1), (self.W2, self.b2), (self.W3, self.b3))):
             if W.shape != dst[0].shape or b.shape != dst[1].shape:
                 raise ValueError(f"folded layer shapes {W.shape}, {b.shape} do not match {dst[0].shape}, {dst[1].shape}")
