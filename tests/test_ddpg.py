@@ -312,6 +312,25 @@ def test_noise_annealing_schedule():
         DDPGConfig(noise_sigma_final=-0.1)
 
 
+def test_checkpoint_selection_keeps_the_best_validated_networks():
+    """``select_every``: the agent ends with the networks of the step with the lowest validation
+    score (training episodes only), and scoring it again gives exactly that score."""
+    from controllers.ddpg.train import validate
+    ctrl = make_controller("ddpg", "siso", profile="quick", seed=0, warmup_steps=100, train_steps=700,
+                           select_every=150, select_episodes=3)
+    info = ctrl.prepare()
+    sel = info["selection"]
+    assert [r["step"] for r in sel] == [150, 300, 450, 600]
+    scores = [r["val_tail_err_over_eps"] for r in sel]
+    assert len(set(scores)) > 1                          # the networks did change between selections
+    assert info["selected_step"] == sel[int(np.argmin(scores))]["step"]
+    again = validate(ctrl.agent, plants.make_case("siso"), ctrl.config, ctrl.reward_name, episodes=3)
+    assert again["val_tail_err_over_eps"] == pytest.approx(min(scores), rel=1e-6)
+    assert ctrl.agent.updates == 600                     # the update count stays the last step's
+    with pytest.raises(ValueError, match="select_episodes"):
+        DDPGConfig(select_every=100, select_episodes=0)
+
+
 # --- acting: numpy policy == torch policy, reproducibility -----------------------------------
 
 def test_numpy_policy_matches_torch_policy():

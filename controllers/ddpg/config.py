@@ -102,6 +102,11 @@ class DDPGConfig:
                                       #   after the siso run, then loads instead of training again)
     save_checkpoint: str | None = None  # write a checkpoint here after training
     max_train_seconds: float | None = None  # optional wall-clock cap (breaks exact reproducibility)
+    select_every: int = 0             # ours: every N env steps after the warm-up, score the deterministic actor on
+                                      #   ``select_episodes`` fixed *training* episodes (``train.validate``, never the
+                                      #   evaluation scenario) and end training with the best-scoring networks
+                                      #   (0: keep the last ones, Alg. 1)
+    select_episodes: int = 20         # ours: episodes of that validation
     validate_every: int = 0           # diagnostics: every N steps, deterministic policy on 10 fresh
                                       #   *training* episodes (fixed seed; never the evaluation scenario)
 
@@ -132,12 +137,14 @@ class DDPGConfig:
             raise ValueError(f"reward={self.reward!r} is unknown; allowed: ['linear', 'polar', None]")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        positive_int = ("batch_size", "replay_size", "updates_per_step", "switch_window", "online_updates_per_step")
+        positive_int = ("batch_size", "replay_size", "updates_per_step", "switch_window", "online_updates_per_step",
+                        "select_episodes")
         for k in positive_int:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{k} must be a positive integer, got {v!r}")
-        for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps", "validate_every"):
+        for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps", "validate_every",
+                  "select_every"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{k} must be a non-negative integer, got {v!r}")
@@ -205,10 +212,14 @@ class DDPGConfig:
 #:   * hvac (``CASE_PROFILES``): reward eq. 17 instead of eq. 18, and the measured disturbances
 #:     in the state (§8.4) — on the training-episode validation the polar reward did not learn;
 #:   * mimo and hvac (``CASE_PROFILES``): γ 0.99 → 0.95 (faster convergence of the critic's value
-#:     scale with τ = 1e−3; see there); longer budgets (150 000 and 250 000 steps) with the
-#:     exploration σ annealed linearly from 0.2 to 0.02 over the training (``noise_sigma_final``;
-#:     Table 1 gives σ = 0.2 and no schedule) — selected on the training-episode validation.
-#: All other Table 1 values — n = 32, Adam 1e−4/1e−4, L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
+#:     scale with τ = 1e−3; see there) and longer budgets (150 000 and 250 000 steps);
+#:   * mimo: critic Adam rate 1e−4 → 1e−3 (Lillicrap et al.'s value) and checkpoint selection: every
+#:     10 000 steps the actor is scored on 20 fixed training episodes and training ends with the
+#:     best networks (``select_every``; Alg. 1 keeps the last);
+#:   * hvac: the exploration σ annealed linearly from 0.2 to 0.02 over the training
+#:     (``noise_sigma_final``; Table 1 gives σ = 0.2 and no schedule).
+#: Each selected on training episodes only (see ``CASE_PROFILES``).  All other Table 1 values —
+#: n = 32, Adam 1e−4 (actor; critic too except mimo), L2 1e−2, τ = 1e−3, RM = 1e5, σ = 0.2,
 #: γ = 0.99 on siso/plant_change — and the §5 networks are kept.
 #:
 #: ``quick`` — seconds, for CI and smoke tests; small budgets only, not expected to learn.
@@ -239,16 +250,29 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # discounted returns −85…−240), 2·10⁴ at 0.95; the 20-step horizon still spans the response
         # the reward sees.  Validation tail error at 60 k steps, seeds 0/1/2: 19.0/27.5/9.3ε → 15.7/19.5/9.7ε
         #
-        # train_steps 60 000 → 150 000 and σ annealed 0.2 → 0.02 (``noise_sigma_final``): with a
-        # constant σ = 0.2 (stationary OU std 0.38 normalised, ≈ 9 kmol/min) the validation tail error
-        # plateaued at ≈ 3–4ε from 150 k steps on (300 k-step runs, seeds 0/1: 3.94/3.52ε at 150 k,
-        # 4.01/4.30ε at 300 k); with the annealing, at 150 k steps, seeds 0/1/2: 3.18/5.65/1.54ε.
-        # Not better, so not adopted (same validation): 250 k annealed steps (seed 0: 6.2ε); c = 10 in
-        # eq. 17 (4.9ε); Adam rates annealed to 10 % (seeds 0/1: 7.9/7.9ε); 2 updates per step
-        # (3.4/4.3ε); the §3.1 state ⟨y, y − y_sp⟩ (``state_error``; seed 1 annealed: 5.75ε);
+        # critic_lr 1e−4 → 1e−3 (Lillicrap et al.'s value; Table 1 gives 1e−4), Table 1's constant σ,
+        # train_steps 150 000, and checkpoint selection (``select_every`` 10 000 on 20 fixed training
+        # episodes).  Procedure: every variant scored on two fixed sets of 20 *training* episodes
+        # (selection set, seed 12345; held-out set, seed 777), never the evaluation scenario; the figure
+        # is the held-out mean tail error /ε (seeds 0/1/2):
+        #   Table 1 lr, σ annealed 0.2 → 0.02 (the previous profile): 2.70/4.14/– at the end;
+        #   critic_lr 1e−3, constant σ: 1.99/3.27/1.83 at the end; the selected checkpoint (steps
+        #     140 k/40 k/140 k): 1.73/2.54/1.71; the target (Polyak) actor at the end: 1.94/2.46/1.71;
+        #   critic_lr 1e−3 with σ annealed: 8.34/3.19 (the error grows as σ falls), and with both Adam
+        #     rates also annealed to 10 % from 30 % of the training: 7.17/3.69;
+        #   critic_lr 1e−3, constant σ, 300 000 steps: 3.61/3.23 (plateau from ≈ 50 k steps, ±1ε
+        #     between checkpoints 10 k apart, hence the selection).
+        # Tried with Table 1's critic_lr and the annealed σ, not better: critic L2 0 (6.43/4.14),
+        # σ_final 0.005 (3.93/2.88), annealing to 150 k then σ 0.02 held to 300 k (3.06/2.62, 2–9ε
+        # between), rewards × 10 (47/77) or × 0.1 (4.28/15.9, faster at first, then unstable).
+        # Before (seed 0/1/2 on the 10-episode validation, Table 1 lr): with a constant σ = 0.2 the tail
+        # error plateaued at ≈ 3–4ε from 150 k steps on (300 k-step runs, seeds 0/1: 3.94/3.52ε at 150 k,
+        # 4.01/4.30ε at 300 k); annealed σ at 150 k: 3.18/5.65/1.54ε; 250 k annealed steps (seed 0:
+        # 6.2ε); c = 10 in eq. 17 (4.9ε); Adam rates annealed to 10 % (seeds 0/1: 7.9/7.9ε); 2 updates
+        # per step (3.4/4.3ε); the §3.1 state ⟨y, y − y_sp⟩ (``state_error``; seed 1 annealed: 5.75ε);
         # 400-step training episodes (§8.1's advice for slow plants; seeds 0/1/2: 2.87/2.69/5.95ε,
         # mean 3.84 against 3.46), 600-step (seed 1: 6.08ε).
-        "mimo": {"gamma": 0.95, "train_steps": 150_000, "noise_sigma_final": 0.02},
+        "mimo": {"gamma": 0.95, "train_steps": 150_000, "critic_lr": 1e-3, "select_every": 10_000},
         # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
         # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors.  γ 0.99 → 0.95 (as mimo):
         # validation tail error at 60 k steps, seeds 0/1/2: 5.8/11.1/14.2ε → 4.5/7.5/13.6ε

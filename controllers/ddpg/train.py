@@ -76,8 +76,12 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
     Returns ``{"train_steps", "train_s", "updates", "episodes", "learning_curve": [...],
     "validation": [...]}``; each learning-curve entry is one episode: ``{"episode", "step"
     (env steps at its end), "return", "mean_abs_e" (mean over outputs and steps of |y − y_sp|),
-    "length", "warmup"}``."""
+    "length", "warmup"}``.  With ``cfg.select_every`` also ``"selection"`` (step, validation score),
+    ``"selected_step"`` and ``"selected_val_tail_err_over_eps"``: the agent ends with the networks
+    of that step (checkpoint selection on training episodes)."""
     steps = cfg.train_steps if steps is None else steps
+    if cfg.select_every and not hasattr(agent.learner, "state_dict"):
+        raise ValueError("select_every needs the fast implementation (the reference one has no state_dict)")
     env = _make_env(case, cfg, reward)
     sc = agent.scaling
     ny, plant = sc.ny, env.case.plant
@@ -94,6 +98,8 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         bar = tqdm(total=steps, desc=desc or f"ddpg {case.name}", unit="step", mininterval=1.0, leave=False)
     step = 0
     anneal = cfg.noise_sigma_final is not None
+    selection: list[dict[str, Any]] = []
+    best: tuple[float, int, dict] | None = None   # (score, step, learner state) of the best actor so far
     for step in range(1, steps + 1):
         warm = step <= cfg.warmup_steps
         if anneal and not warm:
@@ -127,11 +133,22 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
             if on_validate is not None:   # diagnostics hook: extra entries for this validation
                 v.update(on_validate(agent, step))
             vals.append(v)
+        if cfg.select_every and step % cfg.select_every == 0 and not warm:
+            score = validate(agent, case, cfg, reward, episodes=cfg.select_episodes)["val_tail_err_over_eps"]
+            selection.append({"step": step, "val_tail_err_over_eps": score})
+            if best is None or score < best[0]:
+                best = (score, step, agent.learner.state_dict())   # copies
         if cfg.max_train_seconds is not None and time.perf_counter() - t0 > cfg.max_train_seconds:
             break
     if bar is not None:
         bar.close()
     del plant
-    return {"train_steps": step, "train_s": time.perf_counter() - t0, "updates": agent.updates,
-            "episodes": len(curve), "learning_curve": curve, "validation": vals,
-            "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered}
+    out = {"train_steps": step, "train_s": time.perf_counter() - t0, "updates": agent.updates,
+           "episodes": len(curve), "learning_curve": curve, "validation": vals,
+           "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered}
+    if best is not None:
+        # the networks (and their Adam moments) of the best validation score; the replay memory,
+        # the noise state and the update count stay those of the last step
+        agent.learner.load_state_dict(best[2])
+        out.update({"selection": selection, "selected_step": best[1], "selected_val_tail_err_over_eps": best[0]})
+    return out
