@@ -49,13 +49,15 @@ def _run(case_name: str, seed: int, **cfg) -> tuple[dict, dict]:
 
 
 #: Known result (the finding, not hidden): with the standard profile mimo does not reach 2ε.
-#: Committed standard run (``results/reference``; 150 000 steps, σ annealed 0.2 → 0.02, γ = 0.95,
-#: input clip): offset/ε 3.93, 6.99, 6.35 for seeds 0–2 (worst segment; others 0.18–2.68).  Before:
-#: 60 000 steps with constant σ gave 25.0, 30.2, 16.0; without the input clip the critic diverged
-#: (Q(s, μ(s)) +800…+2000 against returns −370…−730).  hvac (250 000 steps, annealed σ) now learns:
-#: 2.03, 0.84, 1.52 (mean 1.46ε).  The assertion stays: an XPASS means the agent got better.
+#: Committed standard run (``results/reference``; 150 000 steps, critic Adam rate 1e−3, constant σ,
+#: checkpoint selection on training episodes, γ = 0.95, input clip): offset/ε 5.02, 3.05, 4.74 for
+#: seeds 0–2 (worst segment; others 1.62–4.60).  Before: Table 1's critic rate with σ annealed
+#: 0.2 → 0.02 gave 3.93, 6.99, 6.35; 60 000 steps with constant σ 25.0, 30.2, 16.0; without the input
+#: clip the critic diverged (Q(s, μ(s)) +800…+2000 against returns −370…−730).  hvac (250 000 steps,
+#: annealed σ) learns: 2.03, 0.84, 1.52 (mean 1.46ε).  The assertion stays: an XPASS means the agent
+#: got better.
 KNOWN_FAILURES = {
-    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (3.9–7.0ε)",
+    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (3.1–5.0ε)",
 }
 
 
