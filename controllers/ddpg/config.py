@@ -265,7 +265,7 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # batch_size 32 → 128 (Table 1: 32) on top, adopted: the selected checkpoint 1.13/1.26 (steps
         #   130 k/150 k) against 1.73/2.54 with n = 32, the end 1.38/1.26; the mean over the checkpoints
         #   from 50 k steps 1.9/1.8 against 2.8/3.0 — the plateau is lower, not only reached sooner.
-        #   Cost: ≈ 3.2× per update (≈ 680 s per seed instead of ≈ 240 s).
+        #   Cost: ≈ 3.2× per update (606–635 s per seed in the standard run instead of 236–245 s).
         # Tried with critic_lr 1e−3, n = 32, not better (end / selected): critic_lr 3e−3 (3.38/4.41 at
         # 80 k, stopped), γ 0.99 (2.93/3.50 / 1.61/2.91), ⟨y, y − y_sp⟩ with error_scale 0.2
         # (2.13/2.79 / 2.13/1.88).
