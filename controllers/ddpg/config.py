@@ -191,7 +191,7 @@ class DDPGConfig:
 
 #: The profiles.  ``paper`` is Table 1 (the dataclass defaults) unchanged.
 #:
-#: ``standard`` — a budget that trains each (case, seed) in ≈ 1.5 (siso) to ≈ 11 min (mimo) on one thread.  Every
+#: ``standard`` — a budget that trains each (case, seed) in ≈ 1.5 (siso) to ≈ 20 min (mimo) on one thread.  Every
 #: change from Table 1 / the paper defaults:
 #:   * ``warmup_steps`` 50 000 → 5 000 random-action steps before the first update (budget);
 #:   * ``train_steps`` 300 000 → 60 000 env steps in total, warm-up included (budget; the paper
@@ -213,7 +213,7 @@ class DDPGConfig:
 #:     in the state (§8.4) — on the training-episode validation the polar reward did not learn;
 #:   * mimo and hvac (``CASE_PROFILES``): γ 0.99 → 0.95 (faster convergence of the critic's value
 #:     scale with τ = 1e−3; see there) and longer budgets (150 000 and 250 000 steps);
-#:   * mimo: critic Adam rate 1e−4 → 1e−3 (Lillicrap et al.'s value), minibatch n 32 → 128, and
+#:   * mimo: critic Adam rate 1e−4 → 1e−3 (Lillicrap et al.'s value), minibatch n 32 → 256, and
 #:     checkpoint selection: every 10 000 steps the actor is scored on 20 fixed training episodes
 #:     and training ends with the best networks (``select_every``; Alg. 1 keeps the last);
 #:   * hvac: the exploration σ annealed linearly from 0.2 to 0.02 over the training
@@ -250,7 +250,7 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # discounted returns −85…−240), 2·10⁴ at 0.95; the 20-step horizon still spans the response
         # the reward sees.  Validation tail error at 60 k steps, seeds 0/1/2: 19.0/27.5/9.3ε → 15.7/19.5/9.7ε
         #
-        # critic_lr 1e−4 → 1e−3 (Lillicrap et al.'s value; Table 1 gives 1e−4), minibatch n 32 → 128,
+        # critic_lr 1e−4 → 1e−3 (Lillicrap et al.'s value; Table 1 gives 1e−4), minibatch n 32 → 256,
         # Table 1's constant σ, train_steps 150 000, and checkpoint selection (``select_every``
         # 10 000 on 20 fixed training episodes).  Procedure: every variant scored on two fixed sets of
         # 20 *training* episodes (selection set, seed 12345; held-out set, seed 777), never the
@@ -262,10 +262,15 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         #     rates also annealed to 10 % from 30 % of the training: 7.17/3.69;
         #   critic_lr 1e−3, constant σ, 300 000 steps: 3.61/3.23 (plateau from ≈ 50 k steps, ±1ε
         #     between checkpoints 10 k apart, hence the selection).
-        # batch_size 32 → 128 (Table 1: 32) on top, adopted: the selected checkpoint 1.13/1.26 (steps
+        # batch_size 32 → 128 (Table 1: 32) on top, adopted first: the selected checkpoint 1.13/1.26 (steps
         #   130 k/150 k) against 1.73/2.54 with n = 32, the end 1.38/1.26; the mean over the checkpoints
         #   from 50 k steps 1.9/1.8 against 2.8/3.0 — the plateau is lower, not only reached sooner.
         #   Cost: ≈ 3.2× per update (606–635 s per seed in the standard run instead of 236–245 s).
+        #   The standard run with n = 128 still missed the eval offset (mean 4.26ε over seeds, always
+        #   the [3, 2.5] segment, which lies on the edge |y1 − y2| = 0.5 of the training setpoints).
+        # batch_size 128 → 256, adopted: the selected checkpoint 0.81/1.00 (steps 110 k/120 k) against
+        #   1.13/1.26 with n = 128, the end 1.41/1.53; the mean over the checkpoints from 50 k steps
+        #   1.38/1.56 against 1.79/1.76.  Cost: 1170–1180 s per seed (two seeds on two cores).
         # Tried with critic_lr 1e−3, n = 32, not better (end / selected): critic_lr 3e−3 (3.38/4.41 at
         # 80 k, stopped), γ 0.99 (2.93/3.50 / 1.61/2.91), ⟨y, y − y_sp⟩ with error_scale 0.2
         # (2.13/2.79 / 2.13/1.88).
@@ -279,7 +284,7 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # per step (3.4/4.3ε); the §3.1 state ⟨y, y − y_sp⟩ (``state_error``; seed 1 annealed: 5.75ε);
         # 400-step training episodes (§8.1's advice for slow plants; seeds 0/1/2: 2.87/2.69/5.95ε,
         # mean 3.84 against 3.46), 600-step (seed 1: 6.08ε).
-        "mimo": {"gamma": 0.95, "train_steps": 150_000, "critic_lr": 1e-3, "batch_size": 128,
+        "mimo": {"gamma": 0.95, "train_steps": 150_000, "critic_lr": 1e-3, "batch_size": 256,
                  "select_every": 10_000},
         # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
         # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors.  γ 0.99 → 0.95 (as mimo):
