@@ -313,22 +313,50 @@ def test_noise_annealing_schedule():
 
 
 def test_checkpoint_selection_keeps_the_best_validated_networks():
-    """``select_every``: the agent ends with the networks of the step with the lowest validation
-    score (training episodes only), and scoring it again gives exactly that score."""
+    """``select_every``: the agent ends with the full learner state (networks, targets, Adam moments
+    and steps) of the step with the lowest score on the selection episodes — bit for bit the state
+    of a run trained only up to that step without selection, so scoring does not disturb the
+    training path — and the last step competes too."""
     from controllers.ddpg.train import validate
-    ctrl = make_controller("ddpg", "siso", profile="quick", seed=0, warmup_steps=100, train_steps=700,
-                           select_every=150, select_episodes=3)
+    kw = dict(profile="quick", seed=0, warmup_steps=100)
+    ctrl = make_controller("ddpg", "siso", train_steps=700, select_every=150, select_episodes=3, **kw)
     info = ctrl.prepare()
     sel = info["selection"]
-    assert [r["step"] for r in sel] == [150, 300, 450, 600]
+    assert [r["step"] for r in sel] == [150, 300, 450, 600, 700]   # 700: the last networks
     scores = [r["val_tail_err_over_eps"] for r in sel]
     assert len(set(scores)) > 1                          # the networks did change between selections
-    assert info["selected_step"] == sel[int(np.argmin(scores))]["step"]
+    assert info["selected_val_tail_err_over_eps"] == min(scores)
     again = validate(ctrl.agent, plants.make_case("siso"), ctrl.config, ctrl.reward_name, episodes=3)
     assert again["val_tail_err_over_eps"] == pytest.approx(min(scores), rel=1e-6)
-    assert ctrl.agent.updates == 600                     # the update count stays the last step's
+    assert ctrl.agent.updates == 600                     # the reported update count stays the last step's
+    ref = make_controller("ddpg", "siso", train_steps=info["selected_step"], **kw)
+    ref.prepare()
+    got, want = ctrl.agent.learner.state_dict(), ref.agent.learner.state_dict()
+    assert got.keys() == want.keys()
+    for k in got:
+        assert torch.equal(torch.as_tensor(got[k]), torch.as_tensor(want[k])), k
     with pytest.raises(ValueError, match="select_episodes"):
         DDPGConfig(select_every=100, select_episodes=0)
+
+
+def test_checkpoint_selection_never_picks_a_non_finite_score(monkeypatch):
+    """A NaN score is recorded but never selected; if every score is non-finite training fails."""
+    from controllers.ddpg import train
+    real = train.validate
+    calls = []
+
+    def first_nan(*a, **k):
+        calls.append(1)
+        v = real(*a, **k)
+        return {**v, "val_tail_err_over_eps": float("nan")} if len(calls) == 1 else v
+
+    monkeypatch.setattr(train, "validate", first_nan)
+    kw = dict(profile="quick", seed=0, warmup_steps=100, train_steps=400, select_every=150, select_episodes=2)
+    info = make_controller("ddpg", "siso", **kw).prepare()
+    assert np.isnan(info["selection"][0]["val_tail_err_over_eps"]) and info["selected_step"] != 150
+    monkeypatch.setattr(train, "validate", lambda *a, **k: {"val_tail_err_over_eps": float("nan")})
+    with pytest.raises(RuntimeError, match="non-finite"):
+        make_controller("ddpg", "siso", **kw).prepare()
 
 
 # --- acting: numpy policy == torch policy, reproducibility -----------------------------------

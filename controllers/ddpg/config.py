@@ -107,8 +107,11 @@ class DDPGConfig:
                                       #   evaluation scenario) and end training with the best-scoring networks
                                       #   (0: keep the last ones, Alg. 1)
     select_episodes: int = 20         # ours: episodes of that validation
-    validate_every: int = 0           # diagnostics: every N steps, deterministic policy on 10 fresh
-                                      #   *training* episodes (fixed seed; never the evaluation scenario)
+    validate_every: int = 0           # diagnostics: every N steps, deterministic policy on
+                                      #   ``validate_episodes`` *training* episodes drawn with ``validate_seed``
+                                      #   (never the evaluation scenario)
+    validate_episodes: int = 20       # diagnostics (the figures in ``CASE_PROFILES`` before the held-out
+    validate_seed: int = 777          #   set used 10 episodes of seed 12345, the selection set)
 
     def __init__(self, profile: str = "paper", **overrides: Any) -> None:
         if profile not in PROFILES:
@@ -138,13 +141,13 @@ class DDPGConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         positive_int = ("batch_size", "replay_size", "updates_per_step", "switch_window", "online_updates_per_step",
-                        "select_episodes")
+                        "select_episodes", "validate_episodes")
         for k in positive_int:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{k} must be a positive integer, got {v!r}")
         for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps", "validate_every",
-                  "select_every"):
+                  "select_every", "validate_seed"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{k} must be a non-negative integer, got {v!r}")
@@ -170,7 +173,8 @@ class DDPGConfig:
 
     #: fields that do not change what offline training produces (excluded from ``training_key``)
     NOT_TRAINING = frozenset({"profile", "variant", "checkpoint", "save_checkpoint", "cache_dir", "validate_every",
-                              "max_train_seconds", "online_warmup_steps", "online_updates_per_step",
+                              "validate_episodes", "validate_seed", "max_train_seconds", "online_warmup_steps",
+                              "online_updates_per_step",
                               "online_noise_sigma", "online_fresh_replay", "pretrain_steps", "learning_switch",
                               "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps"})
 

@@ -20,7 +20,13 @@ import numpy as np
 
 from .agent import DDPGAgent
 
-__all__ = ["train_offline", "validate", "noise_sigma_at"]
+__all__ = ["train_offline", "validate", "noise_sigma_at", "SELECT_SEED", "HELDOUT_SEED"]
+
+#: Seed of the fixed training episodes that checkpoint selection (``select_every``) scores on.
+SELECT_SEED = 12345
+#: Seed of the held-out training episodes of the diagnostic validation (``validate_every``): not
+#: the selection set, so a selected run's validation curve is out of sample.
+HELDOUT_SEED = 777
 
 
 def noise_sigma_at(cfg, step: int, steps: int) -> float:
@@ -41,7 +47,7 @@ def _make_env(case, cfg, reward: str):
                              max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps)
 
 
-def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed: int = 12345) -> dict[str, float]:
+def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed: int = SELECT_SEED) -> dict[str, float]:
     """Deterministic policy on ``episodes`` fresh *training* episodes (fixed validation seed,
     never the evaluation scenario), run for the full episode length without early end: mean
     |e|/ε over each episode's last 20 % steps and the fraction of episodes ending within ε."""
@@ -76,9 +82,16 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
     Returns ``{"train_steps", "train_s", "updates", "episodes", "learning_curve": [...],
     "validation": [...]}``; each learning-curve entry is one episode: ``{"episode", "step"
     (env steps at its end), "return", "mean_abs_e" (mean over outputs and steps of |y − y_sp|),
-    "length", "warmup"}``.  With ``cfg.select_every`` also ``"selection"`` (step, validation score),
-    ``"selected_step"`` and ``"selected_val_tail_err_over_eps"``: the agent ends with the networks
-    of that step (checkpoint selection on training episodes)."""
+    "length", "warmup"}``; each validation entry (every ``validate_every`` steps after the warm-up)
+    scores the deterministic actor on ``cfg.validate_episodes`` training episodes drawn with
+    ``cfg.validate_seed`` (default: the held-out set, not the selection set).
+
+    With ``cfg.select_every`` also ``"selection"`` (step, score on ``cfg.select_episodes`` episodes
+    of the selection set ``SELECT_SEED``; every ``select_every`` steps after the warm-up and at the
+    last step), ``"selected_step"`` and ``"selected_val_tail_err_over_eps"`` (the minimum: biased
+    low as an estimate; the held-out validation is the unbiased one): the agent ends with the
+    networks of that step.  A non-finite score never wins; if every score is non-finite training
+    fails with an error.  ``train_s`` includes the scoring time."""
     steps = cfg.train_steps if steps is None else steps
     if cfg.select_every and not hasattr(agent.learner, "state_dict"):
         raise ValueError("select_every needs the fast implementation (the reference one has no state_dict)")
@@ -128,27 +141,42 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         if bar is not None and step % 500 == 0:
             bar.update(500)
         if validate_every and step % validate_every == 0 and not warm:
-            v = validate(agent, case, cfg, reward)
+            v = validate(agent, case, cfg, reward, episodes=cfg.validate_episodes, seed=cfg.validate_seed)
             v["step"] = step
             if on_validate is not None:   # diagnostics hook: extra entries for this validation
                 v.update(on_validate(agent, step))
             vals.append(v)
         if cfg.select_every and step % cfg.select_every == 0 and not warm:
-            score = validate(agent, case, cfg, reward, episodes=cfg.select_episodes)["val_tail_err_over_eps"]
-            selection.append({"step": step, "val_tail_err_over_eps": score})
-            if best is None or score < best[0]:
-                best = (score, step, agent.learner.state_dict())   # copies
+            best = _score_checkpoint(agent, case, cfg, reward, step, selection, best)
         if cfg.max_train_seconds is not None and time.perf_counter() - t0 > cfg.max_train_seconds:
             break
+    if cfg.select_every and step > cfg.warmup_steps and (not selection or selection[-1]["step"] != step):
+        best = _score_checkpoint(agent, case, cfg, reward, step, selection, best)   # the last networks compete too
     if bar is not None:
         bar.close()
     del plant
     out = {"train_steps": step, "train_s": time.perf_counter() - t0, "updates": agent.updates,
            "episodes": len(curve), "learning_curve": curve, "validation": vals,
            "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered}
-    if best is not None:
-        # the networks (and their Adam moments) of the best validation score; the replay memory,
-        # the noise state and the update count stay those of the last step
-        agent.learner.load_state_dict(best[2])
-        out.update({"selection": selection, "selected_step": best[1], "selected_val_tail_err_over_eps": best[0]})
+    if cfg.select_every:
+        if selection and best is None:
+            raise RuntimeError(f"checkpoint selection: every score was non-finite ({selection})")
+        if best is not None:
+            # the networks, their Adam moments and the learner's own update/Adam step counts of the
+            # best score; the replay memory, the noise state and ``agent.updates`` (the count the
+            # run reports) stay those of the last step
+            agent.learner.load_state_dict(best[2])
+        out.update({"selection": selection, "selected_step": None if best is None else best[1],
+                    "selected_val_tail_err_over_eps": None if best is None else best[0]})
     return out
+
+
+def _score_checkpoint(agent: DDPGAgent, case, cfg, reward: str, step: int, selection: list,
+                      best: tuple[float, int, dict] | None) -> tuple[float, int, dict] | None:
+    """Score the current actor on the selection set, record it, and return the new best
+    (score, step, learner state copy); a non-finite score is recorded but never best."""
+    score = validate(agent, case, cfg, reward, episodes=cfg.select_episodes, seed=SELECT_SEED)["val_tail_err_over_eps"]
+    selection.append({"step": step, "val_tail_err_over_eps": score})
+    if np.isfinite(score) and (best is None or score < best[0]):
+        return score, step, agent.learner.state_dict()   # copies
+    return best
