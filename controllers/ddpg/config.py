@@ -258,7 +258,9 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # Table 1's constant σ, train_steps 150 000, and checkpoint selection (``select_every``
         # 10 000 on 20 fixed training episodes).  Procedure: every variant scored on two fixed sets of
         # 20 *training* episodes (selection set, seed 12345; held-out set, seed 777), never the
-        # evaluation scenario; the figure is the held-out mean tail error /ε (seeds 0/1/2):
+        # evaluation scenario; the figure is the held-out mean tail error /ε (seeds 0/1/2).  The
+        # package reproduces the procedure: ``select_every=10_000`` scores the selection set and
+        # ``validate_every=10_000`` the held-out set (the ``validation`` list of the prepare record):
         #   Table 1 lr, σ annealed 0.2 → 0.02 (the previous profile): 2.70/4.14/– at the end;
         #   critic_lr 1e−3, constant σ: 1.99/3.27/1.83 at the end; the selected checkpoint (steps
         #     140 k/40 k/140 k): 1.73/2.54/1.71; the target (Polyak) actor at the end: 1.94/2.46/1.71;
