@@ -257,13 +257,15 @@ def _tick(bar: Any, cell: Cell, err: str | None, failed: list) -> None:
 
 
 def _code_version() -> str:
-    """The git commit of the benchmark code (``+dirty`` with uncommitted changes), or "unknown"."""
+    """The git commit of the benchmark code (``+dirty`` with uncommitted changes to it — results,
+    the paper report and Markdown files do not count), or "unknown"."""
     import subprocess
     root = Path(__file__).resolve().parents[1]
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
                              timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!results",
+                                ":!paper", ":!*.md"], cwd=root,
                                capture_output=True, text=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
