@@ -49,15 +49,16 @@ def _run(case_name: str, seed: int, **cfg) -> tuple[dict, dict]:
 
 
 #: Known result (the finding, not hidden): with the standard profile mimo does not reach 2ε.
-#: Committed standard run (``results/reference``; 150 000 steps, critic Adam rate 1e−3, minibatch 128,
-#: constant σ, checkpoint selection on training episodes, γ = 0.95, input clip): offset/ε 5.30, 3.17,
-#: 4.31 for seeds 0–2, always on the [3, 2.5] segment (the edge of the training setpoints; the others
-#: 0.64–3.07).  Before: Table 1's critic rate and minibatch with σ annealed 0.2 → 0.02 gave 3.93, 6.99,
+#: Committed standard run (``results/reference``; 150 000 steps, critic Adam rate 1e−3, minibatch 256,
+#: constant σ, checkpoint selection on training episodes, γ = 0.95, input clip): offset/ε 2.24, 4.68,
+#: 4.22 for seeds 0–2 (mean 3.72), the worst on the [3, 2.5] segment (the edge of the training
+#: setpoints) for seeds 1 and 2; the error lies in the plant's low-gain direction (y1 − y2).  Minibatch
+#: 128 gave 5.30, 3.17, 4.31.  Before: Table 1's critic rate and minibatch with σ annealed 0.2 → 0.02 gave 3.93, 6.99,
 #: 6.35; 60 000 steps with constant σ 25.0, 30.2, 16.0; without the input clip the critic diverged
 #: (Q(s, μ(s)) +800…+2000 against returns −370…−730).  hvac (250 000 steps, annealed σ) learns: 2.03,
 #: 0.84, 1.52 (mean 1.46ε).  The assertion stays: an XPASS means the agent got better.
 KNOWN_FAILURES = {
-    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (3.2–5.3ε)",
+    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (2.2–4.7ε)",
 }
 
 
