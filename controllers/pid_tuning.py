@@ -65,7 +65,7 @@ def choose_pairing(G0: np.ndarray) -> tuple[int, ...]:
     return best[1]
 
 
-def _static_gains(lm: "LinearModel") -> tuple[np.ndarray, np.ndarray]:
+def static_gains(lm: "LinearModel") -> tuple[np.ndarray, np.ndarray]:
     """``G0 = C(I − A)⁻¹B`` and ``Gd0 = C(I − A)⁻¹Bd`` of a linear model."""
     eye = np.eye(lm.A.shape[0])
     G0 = lm.C @ np.linalg.solve(eye - lm.A, lm.B)
@@ -100,14 +100,14 @@ def operating_point(plant: "Plant", y_target: np.ndarray, d: np.ndarray | None =
         r = y_target - plant.output(x)
         if np.max(np.abs(r)) < 1e-10:
             break
-        G0, _ = _static_gains(plant.linearize(x, u_op, dd))
+        G0, _ = static_gains(plant.linearize(x, u_op, dd))
         u_op = u_op + np.linalg.solve(G0, r)
     return plant.steady_state(u_op, dd), u_op
 
 
 def static_model(plant: "Plant", lm: "LinearModel") -> StaticModel:
     """The steady-state map used for the bumpless start, from the design linearisation."""
-    G0, Gd0 = _static_gains(lm)
+    G0, Gd0 = static_gains(lm)
     return StaticModel(u_op=lm.u_op.copy(), y_op=plant.output(lm.x_op), d_op=lm.d_op.copy(), G0=G0, Gd0=Gd0)
 
 

@@ -377,6 +377,53 @@ def test_numpy_policy_matches_torch_policy():
     assert np.allclose(pol_fast(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
 
 
+def test_svd_action_basis():
+    """``action_basis="svd"``: ``u − u_mid = M·z`` with ``M``'s columns along the right singular
+    vectors of the column's steady-state gain (high gain first), ``z = ±1`` the box's extent along
+    each (so every box corner has |z| ≤ 1); both numpy policies fold ``M`` in; the online noise and
+    the warm-up act through it; a checkpoint trained in one basis is refused in the other."""
+    case = plants.make_case("mimo")
+    sc = Scaling.for_plant(case.plant, include_disturbances=False, clip=2.0, action_basis="svd")
+    K = np.array([[0.878, -0.864], [1.0819, -1.0958]])              # SPEC §1.2
+    _, S, Vt = np.linalg.svd(K)
+    V = sc.M / np.linalg.norm(sc.M, axis=0)
+    assert np.allclose(np.abs(V.T @ Vt.T), np.eye(2), atol=1e-9)      # the singular directions, in order
+    assert np.allclose(np.linalg.norm(sc.M, axis=0), 25 * np.abs(V).sum(axis=0))
+    corners = np.array([[0, 0], [0, 50], [50, 0], [50, 50]], float)
+    assert np.all(np.abs(sc.to_norm(corners)) <= 1 + 1e-12)
+    assert np.allclose(sc.to_phys(sc.to_norm(corners)), corners)
+    assert np.max(np.abs(sc.to_norm(corners))) == pytest.approx(1.0)
+    one = Scaling.for_plant(plants.make_case("siso").plant, include_disturbances=False, action_basis="svd")
+    assert np.allclose(one.M, np.diag(one.u_half))                    # one input: the box itself
+    fast = FastDDPG(sc.ns, sc.nu, DDPGConfig(seed=0), torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(20):
+        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    y, ysp = np.array([2.9, 2.6]), np.array([3.0, 2.5])
+    z = fast.policy(torch.as_tensor(sc.state(y, ysp), dtype=torch.float32)[None])[0].numpy()
+    for p in (NumpyPolicy(fast.folded_actor(), sc), NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)):
+        assert np.allclose(p(y, ysp), sc.M @ z + sc.u_mid, rtol=1e-4, atol=1e-3)
+    with pytest.raises(ValueError, match="action_basis"):
+        DDPGConfig(action_basis="pca")
+
+
+def test_svd_action_basis_training_and_checkpoint(tmp_path):
+    kw = dict(profile="quick", seed=0, warmup_steps=50, train_steps=150)
+    path = str(tmp_path / "svd.pt")
+    ctrl = make_controller("ddpg", "mimo", action_basis="svd", save_checkpoint=path, **kw)
+    ctrl.prepare()
+    zs = np.array([ctrl.agent.random_z() for _ in range(2000)])
+    u = ctrl.scaling.to_phys(zs)
+    assert np.all((u >= -1e-9) & (u <= 50 + 1e-9))                   # warm-up: uniform over the box
+    assert np.allclose(u.mean(axis=0), 25, atol=1.5)
+    again = make_controller("ddpg", "mimo", action_basis="svd", checkpoint=path, **kw)
+    again.prepare()
+    y, ysp = np.array([1.0, 1.2]), np.array([1.5, 1.5])
+    assert np.allclose(again.policy(y, ysp), ctrl.policy(y, ysp))
+    with pytest.raises(ValueError, match="action map"):
+        make_controller("ddpg", "mimo", checkpoint=path, **kw).prepare()
+
+
 def test_state_clip_in_numpy_and_torch_policy():
     cfg = DDPGConfig(seed=0)
     case = plants.make_case("mimo")

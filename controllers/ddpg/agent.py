@@ -8,7 +8,12 @@ entry, with the plant's known ranges (ours; ``STATE_RANGES``): outputs *and* set
 output range, so the tracking error stays a difference of two inputs; the error ``y − y_sp``
 (``state_error``) is centred at 0 with half-width ``error_scale`` × the output half-width;
 disturbances use their random-walk range.  Actions: ``u = u_mid + u_half·z`` with ``z`` the
-actor's linear output, so ``z = ±1`` are the bounds (eq. 21 is applied there).
+actor's linear output, so ``z = ±1`` are the bounds (eq. 21 is applied there).  With
+``action_basis="svd"`` (ours): ``u = u_mid + M·z`` with ``M = V·diag(h)``, ``V`` the right singular
+vectors of the nominal plant's steady-state gain ``G0 = C(I − A)⁻¹B`` (linearised at the steady
+state of ``u_mid``) and ``h_i = Σ_j |V_ji|·u_half_j`` the half-extent of the input box along
+``v_i``: each coordinate of ``z`` moves the plant along one singular direction, ``z = ±1`` bound
+the box's extent (a rotated rectangle holding the box; the plant clips to the box, §9.2).
 """
 from __future__ import annotations
 
@@ -52,10 +57,17 @@ class Scaling:
     clip: float | None = None
     #: the second block of the state is the error ``y − y_sp`` instead of ``y_sp`` (§3.1)
     error: bool = False
+    #: ``u = u_mid + u_map·z`` (``action_basis="svd"``); ``None``: ``u_map = diag(u_half)``
+    u_map: np.ndarray | None = None
+
+    @property
+    def M(self) -> np.ndarray:
+        """The action map ``u − u_mid = M·z`` (nu × nu)."""
+        return np.diag(self.u_half) if self.u_map is None else self.u_map
 
     @classmethod
     def for_plant(cls, plant, include_disturbances: bool, clip: float | None = None, state_error: bool = False,
-                  error_scale: float = 1.0) -> "Scaling":
+                  error_scale: float = 1.0, action_basis: str = "box") -> "Scaling":
         lo, hi = STATE_RANGES.get(plant.name, (list(plant.y_min), list(plant.y_max)))
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
         parts_lo, parts_hi = [lo, lo], [hi, hi]
@@ -69,8 +81,14 @@ class Scaling:
             nd = plant.nd
         slo, shi = np.concatenate(parts_lo), np.concatenate(parts_hi)
         u_min, u_max = np.asarray(plant.u_min, float), np.asarray(plant.u_max, float)
-        return cls((slo + shi) / 2, (shi - slo) / 2, (u_min + u_max) / 2, (u_max - u_min) / 2, plant.ny, nd, clip,
-                   bool(state_error))
+        u_mid, u_half = (u_min + u_max) / 2, (u_max - u_min) / 2
+        if action_basis == "box":
+            u_map = None
+        elif action_basis == "svd":
+            u_map = svd_action_map(plant, u_mid, u_half)
+        else:
+            raise ValueError(f"action_basis={action_basis!r} is unknown; allowed: ['box', 'svd']")
+        return cls((slo + shi) / 2, (shi - slo) / 2, u_mid, u_half, plant.ny, nd, clip, bool(state_error), u_map)
 
     @property
     def ns(self) -> int:
@@ -108,14 +126,36 @@ class Scaling:
         return self._clip((self.features(obs) - self.s_centre) / self.s_half)
 
     def to_phys(self, z: np.ndarray) -> np.ndarray:
-        return self.u_mid + self.u_half * z
+        """Normalised action(s) ``z`` (…, nu) → physical ``u``."""
+        if self.u_map is None:
+            return self.u_mid + self.u_half * z
+        return self.u_mid + np.asarray(z, dtype=float) @ self.u_map.T
 
     def to_norm(self, u: np.ndarray) -> np.ndarray:
-        return (np.asarray(u, dtype=float) - self.u_mid) / self.u_half
+        """Physical ``u`` (…, nu) → normalised ``z`` (the inverse of :meth:`to_phys`)."""
+        du = np.asarray(u, dtype=float) - self.u_mid
+        if self.u_map is None:
+            return du / self.u_half
+        return np.linalg.solve(self.u_map, du.T).T
 
     def to_dict(self) -> dict:
         return {k: np.asarray(getattr(self, k)).tolist() for k in ("s_centre", "s_half", "u_mid", "u_half")} | {
-            "ny": self.ny, "nd": self.nd, "clip": self.clip, "error": self.error}
+            "ny": self.ny, "nd": self.nd, "clip": self.clip, "error": self.error,
+            "u_map": None if self.u_map is None else self.u_map.tolist()}
+
+
+def svd_action_map(plant, u_mid: np.ndarray, u_half: np.ndarray) -> np.ndarray:
+    """``M = V·diag(h)`` of ``action_basis="svd"`` (module docstring): ``V`` the right singular
+    vectors of the steady-state gain of the plant linearised at the steady state of ``u_mid``
+    (nominal disturbances), columns by decreasing singular value, signed so the largest entry is
+    positive; ``h_i = Σ_j |V_ji|·u_half_j``."""
+    from controllers.pid_tuning import static_gains
+    x = plant.steady_state(u_mid)
+    G0, _ = static_gains(plant.linearize(x, u_mid))
+    _, _, Vt = np.linalg.svd(G0)
+    V = Vt.T
+    V = V * np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
+    return V * (np.abs(V).T @ u_half)[None, :]
 
 
 class LearningSwitch:
@@ -210,9 +250,9 @@ class NumpyPolicy:
             # input: s = (x − c)/h  →  W1 s = (W1/h) x − (W1/h) c
             W1x = W1 / scaling.s_half[None, :]
             b1x = b1 - W1x @ scaling.s_centre
-            # output: u = u_mid + u_half·z
-            W3u = W3 * scaling.u_half[:, None]
-            b3u = scaling.u_mid + scaling.u_half * b3
+            # output: u = u_mid + M·z
+            W3u = scaling.M @ W3
+            b3u = scaling.u_mid + scaling.M @ b3
             self.W1, self.b1 = np.ascontiguousarray(W1x.T, f32), b1x.astype(f32)
             self.W2, self.b2 = np.ascontiguousarray(W2.T, f32), b2.astype(f32)
             self.W3, self.b3 = np.ascontiguousarray(W3u.T, f32), b3u.astype(f32)
@@ -304,8 +344,11 @@ class DDPGAgent:
         return z.numpy()[0].astype(np.float64)
 
     def random_z(self) -> np.ndarray:
-        """A warm-up action (Alg. 1 line 2, "random policies"): uniform over the bounds."""
-        return self.rng.uniform(-1.0, 1.0, self.scaling.nu)
+        """A warm-up action (Alg. 1 line 2, "random policies"): uniform over the input box (with
+        ``action_basis="svd"`` drawn in physical units and mapped to ``z``)."""
+        z = self.rng.uniform(-1.0, 1.0, self.scaling.nu)
+        sc = self.scaling
+        return z if sc.u_map is None else sc.to_norm(sc.u_mid + sc.u_half * z)
 
     def numpy_policy(self) -> NumpyPolicy:
         if isinstance(self.learner, FastDDPG):

@@ -9,6 +9,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
+import numpy as np
+
 import torch
 
 __all__ = ["save_checkpoint", "load_checkpoint", "FORMAT", "VERSION"]
@@ -31,9 +33,10 @@ def save_checkpoint(path: str, *, agent_state: dict, config: dict, case: str, sc
 
 
 def load_checkpoint(path: str, *, case: str, ns: int, nu: int, hidden: tuple[int, int],
-                    state_error: bool = False) -> dict[str, Any]:
+                    state_error: bool = False, action_map: np.ndarray | None = None) -> dict[str, Any]:
     """Read and validate a checkpoint for ``case`` with state size ``ns``, action size ``nu``,
-    hidden layers ``hidden`` and state layout ``⟨y, y_sp⟩`` (or ``⟨y, y − y_sp⟩``: ``state_error``)."""
+    hidden layers ``hidden``, state layout ``⟨y, y_sp⟩`` (or ``⟨y, y − y_sp⟩``: ``state_error``)
+    and (if given) the action map ``u − u_mid = action_map·z`` (``Scaling.M``)."""
     if not os.path.isfile(path):
         raise ValueError(f"DDPG checkpoint {path!r} does not exist")
     try:
@@ -58,4 +61,10 @@ def load_checkpoint(path: str, *, case: str, ns: int, nu: int, hidden: tuple[int
     if bool(sc.get("error", False)) != bool(state_error):
         want, got = ("⟨y, y − y_sp⟩", "⟨y, y_sp⟩") if state_error else ("⟨y, y_sp⟩", "⟨y, y − y_sp⟩")
         raise ValueError(f"DDPG checkpoint {path!r} was trained on the state {got}, expected {want} (state_error differs)")
+    if action_map is not None:
+        got_map = sc.get("u_map")
+        got_map = np.diag(sc.get("u_half", [])) if got_map is None else np.asarray(got_map, dtype=float)
+        if got_map.shape != np.shape(action_map) or not np.allclose(got_map, action_map, rtol=1e-9, atol=1e-12):
+            raise ValueError(f"DDPG checkpoint {path!r} was trained with the action map {got_map.tolist()}, expected "
+                             f"{np.asarray(action_map).tolist()} (action_basis or the input bounds differ)")
     return payload

@@ -71,6 +71,11 @@ class DDPGConfig:
     state_clip: float | None = None   # ours: clip the normalised network inputs to [−state_clip, state_clip]
                                       #   (None: unclipped; the plant ranges are then ±1)
 
+    # --- action coordinates (ours) -----------------------------------------------------------
+    action_basis: str = "box"         # "box": z_i = normalised u_i, z = ±1 at the bounds (the paper);
+                                      #   "svd": z along the right singular vectors of the nominal plant's
+                                      #   steady-state gain (``agent.Scaling``), z = ±1 at the box's extent
+
     # --- training budget (§4, §8.1) ----------------------------------------------------------
     train_steps: int = 300_000        # ours (the paper gives no E): env steps incl. warm-up
     updates_per_step: int = 1         # Alg. 1: one minibatch update per env step
@@ -136,6 +141,8 @@ class DDPGConfig:
     def _validate(self) -> None:
         if self.variant not in ("online", "pretrained"):
             raise ValueError(f"variant={self.variant!r} is unknown; allowed: ['online', 'pretrained']")
+        if self.action_basis not in ("box", "svd"):
+            raise ValueError(f"action_basis={self.action_basis!r} is unknown; allowed: ['box', 'svd']")
         if self.reward is not None and self.reward not in ("linear", "polar"):
             raise ValueError(f"reward={self.reward!r} is unknown; allowed: ['linear', 'polar', None]")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:

@@ -61,7 +61,7 @@ class DDPGController(Controller):
         from plants.rewards import REWARDS
         self._reward = REWARDS[self.reward_name]
         self.scaling = Scaling.for_plant(case.plant, config.include_disturbances, config.state_clip,
-                                         config.state_error, config.error_scale)
+                                         config.state_error, config.error_scale, config.action_basis)
         self.agent: DDPGAgent | None = None
         self.policy = None
         self.train_info: dict[str, Any] = {}
@@ -82,7 +82,8 @@ class DDPGController(Controller):
         checkpoint = cfg.checkpoint or (cached if cached and os.path.isfile(cached) else None)
         if checkpoint:
             payload = load_checkpoint(checkpoint, case=self._train_case_name(), ns=self.scaling.ns,
-                                      nu=self.scaling.nu, hidden=tuple(cfg.hidden), state_error=self.scaling.error)
+                                      nu=self.scaling.nu, hidden=tuple(cfg.hidden), state_error=self.scaling.error,
+                                      action_map=self.scaling.M)
             try:
                 self.agent.load_state_dict(payload["agent"])
             except (KeyError, TypeError) as exc:
@@ -146,7 +147,7 @@ class DDPGController(Controller):
         else:
             u = self.policy(m.y, m.y_sp, m.d if sc.nd else None)
             if self.switch.learning:                                   # §8.7: noise only while learning
-                u = u + sc.u_half * self.agent.noise.sample()
+                u = u + sc.M @ self.agent.noise.sample()
         self._pending = m                                              # the transition is formed in observe()
         return u
 

@@ -217,7 +217,7 @@ class FastDDPG:
             P, eps, h2 = self.P, self.cfg.bn_eps, self.h2
             f = torch.float32
             sc, sh = torch.as_tensor(scaling.s_centre, dtype=f), torch.as_tensor(scaling.s_half, dtype=f)
-            um, uh = torch.as_tensor(scaling.u_mid, dtype=f), torch.as_tensor(scaling.u_half, dtype=f)
+            um, M = torch.as_tensor(scaling.u_mid, dtype=f), torch.as_tensor(scaling.M, dtype=f)
             out = []
             W = P["actor.l1.wt"].to(f) / sh[:, None]                    # s = (x − c)/h
             for i, Wt in ((1, W), (2, P["actor.l2.wt"].to(f))):
@@ -228,7 +228,7 @@ class FastDDPG:
                     b = b - sc @ Wk
                 out.append((Wk.numpy(), b.numpy()))
             W3 = P["actor.l3.wt"].to(f)
-            out.append(((W3[:h2] * uh).numpy(), (um + uh * W3[h2]).numpy()))
+            out.append(((W3[:h2] @ M.T).numpy(), (um + M @ W3[h2]).numpy()))   # u = u_mid + M·z
             return out
 
     # --- one update of Algorithm 1 (lines 13–24) -------------------------------------------------
