@@ -224,7 +224,8 @@ class DDPGConfig:
 #:     in the state (§8.4) — on the training-episode validation the polar reward did not learn;
 #:   * mimo and hvac (``CASE_PROFILES``): γ 0.99 → 0.95 (faster convergence of the critic's value
 #:     scale with τ = 1e−3; see there) and longer budgets (150 000 and 250 000 steps);
-#:   * mimo: critic Adam rate 1e−4 → 1e−3 (Lillicrap et al.'s value), minibatch n 32 → 256, and
+#:   * mimo: actions along the singular directions of the nominal steady-state gain
+#:     (``action_basis="svd"``; the paper: per input); critic Adam rate 1e−4 → 1e−3 (Lillicrap et al.'s value), minibatch n 32 → 256, and
 #:     checkpoint selection: every 10 000 steps the actor is scored on 20 fixed training episodes
 #:     and training ends with the best networks (``select_every``; Alg. 1 keeps the last);
 #:   * hvac: the exploration σ annealed linearly from 0.2 to 0.02 over the training
@@ -297,8 +298,20 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         # per step (3.4/4.3ε); the §3.1 state ⟨y, y − y_sp⟩ (``state_error``; seed 1 annealed: 5.75ε);
         # 400-step training episodes (§8.1's advice for slow plants; seeds 0/1/2: 2.87/2.69/5.95ε,
         # mean 3.84 against 3.46), 600-step (seed 1: 6.08ε).
+        # action_basis "box" → "svd" on top, adopted (ours; the nominal plant's steady-state gain, the
+        #   information the PID's RGA pairing and the MPCs use too).  Why: the standard run with n = 256
+        #   (box) missed the eval offset (2.24/4.68/4.22ε), and at the closed-loop steady states of 60
+        #   training setpoints the agents' input error lay along the low-gain direction v2 (|δu·v2|
+        #   6.0–9.5 against |δu·v1| 0.010–0.017; σ1/σ2 = 142): the applied u1 + u2 followed the needed
+        #   one with slope 0.34–0.58 instead of 1.  In the box coordinates both network outputs mix
+        #   the two directions, and the v1 gradient (142× larger) dominates each output's Adam
+        #   normalisation.  Held-out figures (seeds 0/1): the selected checkpoint 0.31/0.38 (steps
+        #   130 k/110 k) against 0.81/1.00 in the box, the end 0.53/0.61, the mean from 50 k steps
+        #   0.66/1.00 against 1.38/1.56.  Cost: 1173–1176 s per seed (two seeds on two cores).
+        # Tried with n = 256 (box), not better: γ 0.99 with τ 5e−3 (the same 1/(τ(1 − γ)); selected
+        #   1.01/1.03, the mean from 50 k steps 1.81/1.47).
         "mimo": {"gamma": 0.95, "train_steps": 150_000, "critic_lr": 1e-3, "batch_size": 256,
-                 "select_every": 10_000},
+                 "select_every": 10_000, "action_basis": "svd"},
         # eq. 18 did not learn on the training-episode validation (tail error 6–220ε), eq. 17 with
         # d in the state reached ≈ 6ε there; §8.4 allows the extra sensors.  γ 0.99 → 0.95 (as mimo):
         # validation tail error at 60 k steps, seeds 0/1/2: 5.8/11.1/14.2ε → 4.5/7.5/13.6ε
