@@ -6,7 +6,7 @@ evaluated on the fixed scenario through the bench's runner:
     ``iae_norm`` with a 95 % bootstrap interval is printed (``-s`` shows it);
   * plant_change (online from scratch and pretrained on siso): ``t_learn`` and ``t_recover`` are
     printed beside the paper's ≈ 2700 s and ≈ 1500 s.
-Each (case, seed) trains for ≈ 1.5 (siso) to ≈ 11 min (mimo) on one thread.
+Each (case, seed) trains for ≈ 1.5 (siso) to ≈ 17 min (mimo) on one thread.
 """
 from __future__ import annotations
 
@@ -48,23 +48,20 @@ def _run(case_name: str, seed: int, **cfg) -> tuple[dict, dict]:
     return info, m
 
 
-#: Known result (the finding, not hidden): with the standard profile mimo does not reach 2ε.
-#: Committed standard run (``results/reference``; 150 000 steps, critic Adam rate 1e−3, minibatch 256,
-#: constant σ, checkpoint selection on training episodes, γ = 0.95, input clip): offset/ε 2.24, 4.68,
-#: 4.22 for seeds 0–2 (mean 3.72), the worst on the [3, 2.5] segment (the edge of the training
-#: setpoints) for seeds 1 and 2; the error lies in the plant's low-gain direction (y1 − y2).  Minibatch
-#: 128 gave 5.30, 3.17, 4.31.  Before: Table 1's critic rate and minibatch with σ annealed 0.2 → 0.02 gave 3.93, 6.99,
-#: 6.35; 60 000 steps with constant σ 25.0, 30.2, 16.0; without the input clip the critic diverged
-#: (Q(s, μ(s)) +800…+2000 against returns −370…−730).  hvac (250 000 steps, annealed σ) learns: 2.03,
-#: 0.84, 1.52 (mean 1.46ε).  The assertion stays: an XPASS means the agent got better.
-KNOWN_FAILURES = {
-    "mimo": "finding: DDPG does not reach 2ε on the ill-conditioned distillation column in the budget (2.2–4.7ε)",
-}
+#: Committed standard run (``results/reference``), offset/ε for seeds 0–2: siso 1.54 (mean);
+#: mimo 0.62, 0.92, 0.47 (mean 0.67; actions along the singular directions of the nominal
+#: steady-state gain, critic Adam rate 1e−3, minibatch 256, checkpoint selection on training
+#: episodes, γ = 0.95, input clip).  With per-input actions and the same profile mimo missed:
+#: 2.24, 4.68, 4.22 (the input error lay along the plant's low-gain direction); with minibatch 128
+#: 5.30, 3.17, 4.31; Table 1's critic rate and minibatch with σ annealed 0.2 → 0.02 3.93, 6.99, 6.35;
+#: 60 000 steps with constant σ 25.0, 30.2, 16.0; without the input clip the critic diverged
+#: (Q(s, μ(s)) +800…+2000 against returns −370…−730).  hvac (250 000 steps, annealed σ): 2.03,
+#: 0.84, 1.52 (mean 1.46ε).
 
 
 @pytest.mark.parametrize("case_name", [
     "siso",
-    pytest.param("mimo", marks=pytest.mark.xfail(reason=KNOWN_FAILURES["mimo"], strict=False)),
+    "mimo",
     "hvac",
 ])
 def test_standard_profile_learns(case_name):

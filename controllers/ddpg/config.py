@@ -202,7 +202,7 @@ class DDPGConfig:
 
 #: The profiles.  ``paper`` is Table 1 (the dataclass defaults) unchanged.
 #:
-#: ``standard`` — a budget that trains each (case, seed) in ≈ 1.5 (siso) to ≈ 20 min (mimo) on one thread.  Every
+#: ``standard`` — a budget that trains each (case, seed) in ≈ 1.5 (siso) to ≈ 17 min (mimo) on one thread.  Every
 #: change from Table 1 / the paper defaults:
 #:   * ``warmup_steps`` 50 000 → 5 000 random-action steps before the first update (budget);
 #:   * ``train_steps`` 300 000 → 60 000 env steps in total, warm-up included (budget; the paper
@@ -308,6 +308,9 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         #   normalisation.  Held-out figures (seeds 0/1): the selected checkpoint 0.31/0.38 (steps
         #   130 k/110 k) against 0.81/1.00 in the box, the end 0.53/0.61, the mean from 50 k steps
         #   0.66/1.00 against 1.38/1.56.  Cost: 1173–1176 s per seed (two seeds on two cores).
+        #   The standard run then held the eval scenario within ε: offset/ε 0.62/0.92/0.47 (was
+        #   2.24/4.68/4.22), IAE norm 11.8 (was 20.6); the raw action leaves the box in 136–180 of 600
+        #   steps after setpoint steps (z = ±1 bound the rotated rectangle round the box; the plant clips).
         # Tried with n = 256 (box), not better: γ 0.99 with τ 5e−3 (the same 1/(τ(1 − γ)); selected
         #   1.01/1.03, the mean from 50 k steps 1.81/1.47).
         "mimo": {"gamma": 0.95, "train_steps": 150_000, "critic_lr": 1e-3, "batch_size": 256,
