@@ -125,11 +125,15 @@ class Scaling:
         """A ``ProcessControlEnv`` observation ``⟨y, y_sp[, d]⟩`` → normalised state."""
         return self._clip((self.features(obs) - self.s_centre) / self.s_half)
 
+    def to_delta(self, dz: np.ndarray) -> np.ndarray:
+        """A normalised action change (…, nu) → the physical one, ``M·dz``."""
+        if self.u_map is None:
+            return self.u_half * dz
+        return np.asarray(dz, dtype=float) @ self.u_map.T
+
     def to_phys(self, z: np.ndarray) -> np.ndarray:
         """Normalised action(s) ``z`` (…, nu) → physical ``u``."""
-        if self.u_map is None:
-            return self.u_mid + self.u_half * z
-        return self.u_mid + np.asarray(z, dtype=float) @ self.u_map.T
+        return self.u_mid + self.to_delta(z)
 
     def to_norm(self, u: np.ndarray) -> np.ndarray:
         """Physical ``u`` (…, nu) → normalised ``z`` (the inverse of :meth:`to_phys`)."""

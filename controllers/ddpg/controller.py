@@ -147,7 +147,7 @@ class DDPGController(Controller):
         else:
             u = self.policy(m.y, m.y_sp, m.d if sc.nd else None)
             if self.switch.learning:                                   # §8.7: noise only while learning
-                u = u + sc.M @ self.agent.noise.sample()
+                u = u + sc.to_delta(self.agent.noise.sample())
         self._pending = m                                              # the transition is formed in observe()
         return u
 

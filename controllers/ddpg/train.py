@@ -20,13 +20,11 @@ import numpy as np
 
 from .agent import DDPGAgent
 
-__all__ = ["train_offline", "validate", "noise_sigma_at", "SELECT_SEED", "HELDOUT_SEED"]
+__all__ = ["train_offline", "validate", "noise_sigma_at", "SELECT_SEED"]
 
-#: Seed of the fixed training episodes that checkpoint selection (``select_every``) scores on.
+#: Seed of the fixed training episodes that checkpoint selection (``select_every``) scores on; the
+#: diagnostic validation (``validate_every``) draws a held-out set (``DDPGConfig.validate_seed``).
 SELECT_SEED = 12345
-#: Seed of the held-out training episodes of the diagnostic validation (``validate_every``): not
-#: the selection set, so a selected run's validation curve is out of sample.
-HELDOUT_SEED = 777
 
 
 def noise_sigma_at(cfg, step: int, steps: int) -> float:
