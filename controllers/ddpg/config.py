@@ -311,6 +311,8 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         #   The standard run then held the eval scenario within ε: offset/ε 0.62/0.92/0.47 (was
         #   2.24/4.68/4.22), IAE norm 11.8 (was 20.6); the raw action leaves the box in 136–180 of 600
         #   steps after setpoint steps (z = ±1 bound the rotated rectangle round the box; the plant clips).
+        # svd with n = 32 instead of 256 (≈ 220 s per seed): selected 1.71/1.15, the mean from 50 k
+        #   steps 3.03/2.77 — both changes are needed.
         # Tried with n = 256 (box), not better: γ 0.99 with τ 5e−3 (the same 1/(τ(1 − γ)); selected
         #   1.01/1.03, the mean from 50 k steps 1.81/1.47).
         "mimo": {"gamma": 0.95, "train_steps": 150_000, "critic_lr": 1e-3, "batch_size": 256,
