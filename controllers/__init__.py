@@ -1,43 +1,52 @@
-"""Controllers of the benchmark, built by name: ``make_controller(name, case, **config)``."""
+"""Controllers of the benchmark, built by name: ``make_controller(name, case, **config)``.
+
+Names live in :mod:`controllers.registry`; each family is a package of the same shape
+(``pid/``, ``mpc/``, ``ddpg/``: config, design or training, the law or solver, the controller) and
+no family imports another — what they share lives in :mod:`controllers.base` and :mod:`plants`."""
 from __future__ import annotations
 
 import dataclasses
-import importlib
 from typing import Any
 
 from .base import Controller, Measurement, check_measurement
-
-#: name -> "module:Class"; imported lazily so that e.g. torch loads only for ddpg
-REGISTRY: dict[str, str] = {
-    "pid": "controllers.pid:PIDController",
-    "lmpc": "controllers.lmpc:LinearMPC",
-    "nmpc": "controllers.nmpc:NonlinearMPC",
-    "ddpg": "controllers.ddpg:DDPGController",
-}
+from .registry import REGISTRY, ControllerEntry, controller_names, entry, register_controller, resolve
 
 
 def controller_class(name: str) -> type[Controller]:
-    if name not in REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; allowed: {sorted(REGISTRY)}")
-    module, cls = REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)
+    """The class of a registered name or of ``module:Class``."""
+    return resolve(name).cls()
 
 
 def make_controller(name: str, case: Any, **config: Any) -> Controller:
-    """Build controller ``name`` for ``case`` (a :class:`plants.Case` or a case name).
+    """Build controller ``name`` (a registered name or ``module:Class``) for ``case`` (a
+    :class:`plants.Case` or a case name).
 
-    ``config`` overrides fields of the controller's configuration dataclass; an unknown field
-    raises ``ValueError`` naming the allowed ones."""
-    cls = controller_class(name)
+    ``config`` overrides fields of the controller's configuration dataclass (after the entry's own
+    options, e.g. ``variant="pretrained"``); an unknown field raises ``ValueError`` naming the
+    allowed ones.  A config class with a ``for_case(case, **options)`` classmethod resolves its
+    per-case defaults there (DDPG's profiles); otherwise it is called with the options."""
+    e = resolve(name)
+    cls = e.cls()
     if isinstance(case, str):
         import plants
         case = plants.make_case(case)
-    cfg_cls = cls.config_class  # type: ignore[attr-defined]
+    options = {**e.options, **config}
+    cfg_cls = getattr(cls, "config_class", None)
+    if cfg_cls is None:
+        if options:
+            raise ValueError(f"controller {name!r} takes no options, got {sorted(options)}")
+        return cls(case, None)
     fields = {f.name for f in dataclasses.fields(cfg_cls)}
-    unknown = set(config) - fields
+    unknown = set(options) - fields
     if unknown:
         raise ValueError(f"unknown option(s) {sorted(unknown)} for controller {name!r}; allowed: {sorted(fields)}")
-    return cls(case, cfg_cls(**config))
+    for_case = getattr(cfg_cls, "for_case", None)
+    try:
+        cfg = for_case(case, **options) if for_case is not None else cfg_cls(**options)
+    except TypeError as exc:
+        raise ValueError(f"controller {name!r}: bad option value ({exc})") from None
+    return cls(case, cfg)
 
 
-__all__ = ["Controller", "Measurement", "REGISTRY", "make_controller", "controller_class", "check_measurement"]
+__all__ = ["Controller", "Measurement", "REGISTRY", "ControllerEntry", "make_controller", "controller_class",
+           "check_measurement", "controller_names", "entry", "register_controller", "resolve"]

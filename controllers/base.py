@@ -1,5 +1,5 @@
-"""The one interface every controller implements (DESIGN: reset, act, and for learners
-observe/train), plus the measurement record the bench hands to it."""
+"""The one interface every controller implements (prepare, reset, act, and for online learners
+observe), plus the measurement record the bench hands to it."""
 from __future__ import annotations
 
 import dataclasses
@@ -52,20 +52,38 @@ class Controller:
     """Base class.  Constructors only store configuration (``self.config``, a dataclass) and
     what they derive from the case's nominal plant; ``repr`` shows the configuration.
 
-    - ``prepare(progress=False) -> dict`` the controller's documented design procedure, run once
-      before evaluation on data that is not the evaluation scenario: PID tuning, MPC set-up,
-      DDPG training.  Returns what the bench records (e.g. ``{"tuning_s": …, "gains": …}`` or
-      ``{"train_steps": …, "train_s": …, "learning_curve": [...]}``); JSON-serialisable.
-    - ``reset()`` before a closed-loop run (clears integrators, estimators, warm starts)
+    The same verbs mean the same thing for every controller:
+
+    - ``prepare(progress=False) -> dict`` the controller's documented design procedure on data
+      that is not the evaluation scenario (PID tuning, MPC set-up, DDPG training).  Idempotent:
+      the first call designs, later calls return the same record without redoing it.  Returns
+      what the bench records (e.g. ``{"tuning_s": …, "gains": …}`` or ``{"train_steps": …,
+      "train_s": …, "learning_curve": [...]}``); JSON-serialisable.
+    - ``reset()`` clears run state only (integrators, estimators, warm starts) before a closed-loop
+      run; it never designs — call ``prepare()`` first (the bench's runner does)
     - ``act(m) -> u`` the raw action in physical units, shape (nu,); the bench clips it to the
       bounds and counts a violation when it had to
-    - ``observe(m_next, u_applied)`` after the plant step (learners; untimed by the bench's act
-      timer — the learning cost is timed separately)
+    - ``observe(m_next, u_applied)`` after the plant step (online learners only; untimed by the
+      bench's act timer — the learning cost is timed separately)
     - ``stats()`` counters the bench records as metrics (e.g. solver failures)
+
+    Class attributes, declared once here and read by the registry, the bench, its figures and
+    the regression check:
+
+    - ``name`` the bench name; ``config_class`` the configuration dataclass (``None``: no options)
+    - ``deterministic`` the result does not depend on the seed (only on the case's own seed);
+      the regression check then uses the tight tolerance
+    - ``learns_online`` the controller may learn during the evaluation run (``observe`` is called)
+    - ``label``, ``color`` legend text and matplotlib colour in figures (defaults: the name, a
+      palette colour)
     """
 
-    name = "controller"
-    learns_online = False
+    name: str = "controller"
+    config_class: type | None = None
+    deterministic: bool = False
+    learns_online: bool = False
+    label: str | None = None
+    color: str | None = None
 
     def __init__(self, case: Any, config: Any) -> None:
         self.case = case

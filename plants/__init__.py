@@ -4,36 +4,26 @@
     >>> plant = plants.make_plant("paper_machine")
     >>> case = plants.make_case("siso")
     >>> import gymnasium; env = gymnasium.make("ProcessControl/PaperMachine-v0")
+
+Names (plants, cases, gymnasium ids) live in :mod:`plants.registry`; a new plant or case joins
+with :func:`register_plant` / :func:`register_case`.
 """
 from __future__ import annotations
 
-from .base import LinearModel, Plant, fmax, vec
-from .cases import CASES, Case, PlantChange, Segment, TrainingEpisode, make_case
+from .base import Plant, fmax, vec
+from .cases import Case, PlantChange, Segment, TrainingEpisode
 from .distillation import Distillation
-from .env import ENV_IDS, ProcessControlEnv, register_envs
+from .env import ProcessControlEnv
 from .heating_coil import HeatingCoil
+from .linear import LinearModel, static_gains, steady_state_for_output
 from .paper_machine import PaperMachine
+from .registry import (CASES, ENV_IDS, PLANTS, CaseEntry, case_names, make_case, make_plant, register_case,
+                       register_plant, unregister_case)
 from .rewards import REWARDS, linear_reward, polar_reward, within_band
 
-PLANTS: dict[str, type[Plant]] = {
-    "paper_machine": PaperMachine,
-    "distillation": Distillation,
-    "heating_coil": HeatingCoil,
-}
-
-
-def make_plant(name: str, **options: float) -> Plant:
-    """Build a plant by name with optional parameter overrides, e.g.
-    ``make_plant("paper_machine", gain=0.1)`` or ``make_plant("heating_coil", quadratic="seed")``."""
-    if name not in PLANTS:
-        raise ValueError(f"unknown plant {name!r}; allowed: {sorted(PLANTS)}")
-    return PLANTS[name].from_options(**options)
-
-
-register_envs()
-
 __all__ = [
-    "PLANTS", "CASES", "ENV_IDS", "make_plant", "make_case", "Plant", "LinearModel", "Case", "Segment",
-    "PlantChange", "TrainingEpisode", "ProcessControlEnv", "PaperMachine", "Distillation", "HeatingCoil",
-    "REWARDS", "linear_reward", "polar_reward", "within_band", "fmax", "vec",
+    "PLANTS", "CASES", "ENV_IDS", "CaseEntry", "make_plant", "make_case", "case_names", "register_plant",
+    "register_case", "unregister_case", "Plant", "LinearModel", "static_gains", "steady_state_for_output",
+    "Case", "Segment", "PlantChange", "TrainingEpisode", "ProcessControlEnv", "PaperMachine", "Distillation",
+    "HeatingCoil", "REWARDS", "linear_reward", "polar_reward", "within_band", "fmax", "vec",
 ]

@@ -21,7 +21,9 @@ from typing import Any, ClassVar, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-__all__ = ["Plant", "LinearModel", "fmax", "vec", "is_symbolic"]
+from .linear import LinearModel
+
+__all__ = ["Plant", "fmax", "vec", "is_symbolic"]
 
 
 def is_symbolic(*values: Any) -> bool:
@@ -41,23 +43,6 @@ def vec(*items: Any) -> Any:
     if is_symbolic(*items):
         return ca.vertcat(*items)
     return np.array([float(v) for v in items]) if all(np.ndim(v) == 0 for v in items) else np.stack(items)
-
-
-@dataclass(frozen=True)
-class LinearModel:
-    """Discrete-time linearisation ``δx+ = A δx + B δu + Bd δd``, ``δy = C δx`` around
-    ``(x_op, u_op, d_op)``; ``f_op = f(x_op, u_op, d_op) - x_op`` is the residual (zero at a
-    steady state), so ``x+ ≈ x_op + f_op + A δx + B δu + Bd δd``."""
-
-    A: np.ndarray
-    B: np.ndarray
-    Bd: np.ndarray
-    C: np.ndarray
-    x_op: np.ndarray
-    u_op: np.ndarray
-    d_op: np.ndarray
-    f_op: np.ndarray
-    dt: float
 
 
 @dataclass(frozen=True, repr=False)
@@ -124,9 +109,20 @@ class Plant:
     #: range of outputs reachable from the documented operating region (observation bounds)
     y_min: ClassVar[np.ndarray] = np.zeros(0)
     y_max: ClassVar[np.ndarray] = np.zeros(0)
+    #: the documented operating region of the outputs (and setpoints): training setpoints and
+    #: initial states lie inside it; learners normalise their inputs with it.  ``None``: the
+    #: reachable range ``y_min … y_max``
+    operating_min: ClassVar[np.ndarray | None] = None
+    operating_max: ClassVar[np.ndarray | None] = None
     #: nominal initial state and disturbance
     x0: ClassVar[np.ndarray] = np.zeros(0)
     d_nominal: ClassVar[np.ndarray] = np.zeros(0)
+
+    def operating_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` of the outputs over the documented operating region (see ``operating_min``)."""
+        lo = self.y_min if self.operating_min is None else self.operating_min
+        hi = self.y_max if self.operating_max is None else self.operating_max
+        return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
 
     # --- the model ---
     def f(self, x: Any, u: Any, d: Any = None, d_next: Any = None) -> Any:

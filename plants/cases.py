@@ -17,8 +17,9 @@ from .disturbances import reflected_random_walk
 from .distillation import Distillation
 from .heating_coil import HeatingCoil
 from .paper_machine import PaperMachine
+from .registry import register_case
 
-__all__ = ["Case", "Segment", "PlantChange", "TrainingEpisode", "make_case", "CASES"]
+__all__ = ["Case", "Segment", "PlantChange", "TrainingEpisode"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,8 @@ class Case:
       events      plant changes during the run
       reward      the paper's reward for this case: ``"linear"`` (eq. 17) or ``"polar"`` (eq. 18)
       episode_steps, hold_steps   training episode length and the §8.1 early-end rule
+      pretrain_case   a case on the same nominal plant whose training episodes an online learner
+                      may be pretrained on before the run (plant_change: ``siso``); None: none
     """
 
     name: str
@@ -75,6 +78,7 @@ class Case:
     episode_steps: int = 200
     hold_steps: int = 5
     description: str = ""
+    pretrain_case: str | None = None
     _sample_setpoint: Callable[[np.random.Generator], np.ndarray] | None = field(default=None, compare=False)
     _sample_x0: Callable[[np.random.Generator, np.ndarray], np.ndarray] | None = field(default=None, compare=False)
 
@@ -229,7 +233,7 @@ def _make_plant_change(seed: int) -> Case:
     return Case(
         name="plant_change", plant=plant, eps=np.array([0.1]), x0=np.array([0.0]),
         segments=segments_from([[2.0]], 6000), d=np.zeros((6001, 0)), seed=seed,
-        events=(PlantChange(t=3000, gain_factor=2.0),), reward="linear",
+        events=(PlantChange(t=3000, gain_factor=2.0),), reward="linear", pretrain_case="siso",
         # training/tuning draws the siso ranges: the nominal plant is the same, and no controller
         # is designed on the evaluation setpoint (DDPG's online variant never uses this sampler)
         _sample_setpoint=_siso_setpoint, _sample_x0=_siso_x0,
@@ -237,18 +241,7 @@ def _make_plant_change(seed: int) -> Case:
     )
 
 
-CASES: dict[str, Callable[[int], Case]] = {
-    "siso": _make_siso,
-    "mimo": _make_mimo,
-    "hvac": _make_hvac,
-    "plant_change": _make_plant_change,
-}
-
-
-def make_case(name: str, seed: int = 0) -> Case:
-    """Build a case by name (``siso``, ``mimo``, ``hvac``, ``plant_change``)."""
-    if name not in CASES:
-        raise ValueError(f"unknown case {name!r}; allowed: {sorted(CASES)}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"case seed must be a non-negative integer, got {seed!r}")
-    return CASES[name](int(seed))
+register_case("siso", _make_siso, env_id="ProcessControl/PaperMachine-v0")
+register_case("mimo", _make_mimo, env_id="ProcessControl/Distillation-v0")
+register_case("hvac", _make_hvac, env_id="ProcessControl/HeatingCoil-v0")
+register_case("plant_change", _make_plant_change, env_id="ProcessControl/PaperMachineChange-v0")

@@ -19,10 +19,12 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .base import Plant, as_array, vec
+from .registry import register_plant
 
 __all__ = ["Distillation"]
 
 
+@register_plant
 @dataclass(frozen=True, repr=False)
 class Distillation(Plant):
     """2×2 ill-conditioned plant. Options: ``tau`` [min] (75), the gains ``k11 … k22``."""
@@ -45,6 +47,9 @@ class Distillation(Plant):
 
     u_min: ClassVar[np.ndarray] = as_array([0.0, 0.0])
     u_max: ClassVar[np.ndarray] = as_array([50.0, 50.0])
+    #: outputs in [0, 5]² (SPEC §1.2; the training setpoints' range)
+    operating_min: ClassVar[np.ndarray] = as_array([0.0, 0.0])
+    operating_max: ClassVar[np.ndarray] = as_array([5.0, 5.0])
     x0: ClassVar[np.ndarray] = as_array([0.0, 0.0])
     d_nominal: ClassVar[np.ndarray] = as_array([])
 

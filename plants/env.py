@@ -7,19 +7,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .cases import Case, make_case
+from .cases import Case
+from .registry import make_case
 from .rewards import REWARDS, within_band
 
-__all__ = ["ProcessControlEnv", "ENV_IDS", "register_envs"]
-
-#: gymnasium id per case
-ENV_IDS = {
-    "siso": "ProcessControl/PaperMachine-v0",
-    "mimo": "ProcessControl/Distillation-v0",
-    "hvac": "ProcessControl/HeatingCoil-v0",
-    "plant_change": "ProcessControl/PaperMachineChange-v0",
-}
-
+__all__ = ["ProcessControlEnv"]
 
 class ProcessControlEnv(gym.Env):
     """Setpoint tracking on one of the paper's plants (Spielberg et al., §3–§4, §8.1).
@@ -144,9 +136,3 @@ class ProcessControlEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         return {"t": self._t, "x": self._x.copy(), "d": self._d[self._t].copy() if self._d.shape[1] else self._d[0]}
-
-
-def register_envs() -> None:
-    for case, env_id in ENV_IDS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="plants.env:ProcessControlEnv", kwargs={"case": case})

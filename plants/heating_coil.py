@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .base import Plant, as_array, fmax, vec
+from .registry import register_plant
 
 __all__ = ["HeatingCoil", "QUADRATIC_COEFFICIENTS"]
 
@@ -31,6 +32,7 @@ __all__ = ["HeatingCoil", "QUADRATIC_COEFFICIENTS"]
 QUADRATIC_COEFFICIENTS = {"corrected": -3.2681e-4, "seed": -0.3681e-4}
 
 
+@register_plant
 @dataclass(frozen=True, repr=False)
 class HeatingCoil(Plant):
     """Nonlinear SISO coil with three measured disturbances.
@@ -61,6 +63,9 @@ class HeatingCoil(Plant):
     d_min: ClassVar[np.ndarray] = as_array([0.6, 73.0, 4.0])
     d_max: ClassVar[np.ndarray] = as_array([0.9, 81.0, 10.0])
     d_step_std: ClassVar[np.ndarray] = as_array([0.003, 0.05, 0.03])
+    #: T_ao in [15, 50] °C: the training initial states (steady states for valve 170…300 over the disturbance range) and setpoints 30…35 °C
+    operating_min: ClassVar[np.ndarray] = as_array([15.0])
+    operating_max: ClassVar[np.ndarray] = as_array([50.0])
     x0: ClassVar[np.ndarray] = as_array([40.0, 25.0])
 
     @classmethod

@@ -15,10 +15,12 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .base import Plant, as_array, vec
+from .registry import register_plant
 
 __all__ = ["PaperMachine"]
 
 
+@register_plant
 @dataclass(frozen=True, repr=False)
 class PaperMachine(Plant):
     """SISO first-order plant. Options: ``gain`` (0.05; case 4 doubles it), ``pole`` (0.6)."""
@@ -39,6 +41,9 @@ class PaperMachine(Plant):
 
     u_min: ClassVar[np.ndarray] = as_array([0.0])
     u_max: ClassVar[np.ndarray] = as_array([100.0])
+    #: outputs live in [0, 10] % (SPEC §1.1; setpoints {0, …, 10})
+    operating_min: ClassVar[np.ndarray] = as_array([0.0])
+    operating_max: ClassVar[np.ndarray] = as_array([10.0])
     x0: ClassVar[np.ndarray] = as_array([0.0])
     d_nominal: ClassVar[np.ndarray] = as_array([])
 

@@ -1,0 +1,142 @@
+"""The names of this room, in one place: every controller the bench can run (SPEC §7).
+
+An entry maps a bench name to a controller class (``"module:Class"``, imported only when used, so
+that e.g. torch loads only for DDPG) and optional configuration overrides (a *variant* such as
+``ddpg_pretrained``).  What a controller *is* — ``name``, ``config_class``, ``deterministic``,
+``learns_online``, ``label`` and ``color`` for figures — is declared once, on its class
+(:class:`controllers.base.Controller`); an entry may override the label and colour of a variant.
+
+A controller outside this package joins by its import path: ``resolve("mypkg.module:MyController")``
+(what ``python -m bench run --controller mypkg.module:MyController`` does) registers it under its
+class's ``name``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from .base import Controller
+
+__all__ = ["ControllerEntry", "REGISTRY", "register_controller", "resolve", "controller_names", "entry"]
+
+#: colours for controllers that declare none (figures), in order of registration
+_PALETTE = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray", "gold", "navy", "teal")
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    """A registered controller: bench ``name``, ``target`` ``"module:Class"`` and config ``options``.
+
+    ``needs_pretrain_case``: the entry only runs on cases that name a ``pretrain_case`` (the
+    case-4 variant pretrained offline, SPEC §2)."""
+
+    name: str
+    target: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    label: str | None = None
+    color: str | None = None
+    needs_pretrain_case: bool = False
+
+    def cls(self) -> type[Controller]:
+        return _import_class(self.target)
+
+    @property
+    def deterministic(self) -> bool:
+        """The result does not depend on the seed (beyond the case's own disturbance seed)."""
+        return bool(getattr(self.cls(), "deterministic", False))
+
+    @property
+    def learns_online(self) -> bool:
+        return bool(getattr(self.cls(), "learns_online", False))
+
+    @property
+    def display_label(self) -> str:
+        return self.label or getattr(self.cls(), "label", None) or self.name
+
+    @property
+    def display_color(self) -> str:
+        if self.color:
+            return self.color
+        own = getattr(self.cls(), "color", None)
+        if own:
+            return own
+        uncoloured = [n for n, e in REGISTRY.items() if not e.color and not getattr(e.cls(), "color", None)]
+        return _PALETTE[uncoloured.index(self.name) % len(_PALETTE)] if self.name in uncoloured else _PALETTE[0]
+
+    def applies_to(self, case: Any) -> bool:
+        """Whether the entry runs on ``case`` (a :class:`plants.Case`)."""
+        return not self.needs_pretrain_case or getattr(case, "pretrain_case", None) is not None
+
+    def config_fields(self) -> set[str]:
+        cfg = getattr(self.cls(), "config_class", None)
+        return {f.name for f in dataclasses.fields(cfg)} if cfg is not None and dataclasses.is_dataclass(cfg) else set()
+
+
+#: bench name -> entry, in registration order (the order of tables and figures)
+REGISTRY: dict[str, ControllerEntry] = {}
+
+
+def register_controller(name: str, target: str, *, options: Mapping[str, Any] | None = None,
+                        label: str | None = None, color: str | None = None, needs_pretrain_case: bool = False,
+                        replace: bool = False) -> ControllerEntry:
+    """Register controller ``name`` → ``target`` (``"module:Class"``); returns the entry."""
+    if not isinstance(name, str) or not name or "__" in name or "/" in name or ":" in name:
+        raise ValueError(f"controller name must be a non-empty string without '__', '/' or ':', got {name!r}")
+    if name in REGISTRY and not replace and REGISTRY[name].target != target:
+        raise ValueError(f"controller name {name!r} is already registered for {REGISTRY[name].target}")
+    e = ControllerEntry(name, target, dict(options or {}), label, color, needs_pretrain_case)
+    REGISTRY[name] = e
+    return e
+
+
+def controller_names() -> tuple[str, ...]:
+    return tuple(REGISTRY)
+
+
+def entry(name: str) -> ControllerEntry:
+    """The entry of a registered name (``ValueError`` naming the allowed ones otherwise)."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown controller {name!r}; allowed: {list(REGISTRY)} or module:Class")
+    return REGISTRY[name]
+
+
+def resolve(spec: str) -> ControllerEntry:
+    """A registered name, or ``"module:Class"`` of a :class:`Controller` subclass, which is then
+    registered under the class's ``name`` (its class name when it declares none)."""
+    if spec in REGISTRY:
+        return REGISTRY[spec]
+    if not isinstance(spec, str) or spec.count(":") != 1:
+        raise ValueError(f"unknown controller {spec!r}; allowed: {list(REGISTRY)} or module:Class")
+    cls = _import_class(spec)
+    name = cls.__dict__.get("name") or cls.__name__
+    if name in REGISTRY and REGISTRY[name].target != spec:
+        raise ValueError(f"controller {spec} is named {name!r}, which is already registered for "
+                         f"{REGISTRY[name].target}; give the class another name attribute")
+    return register_controller(name, spec)
+
+
+def _import_class(target: str) -> type[Controller]:
+    module, _, attr = target.partition(":")
+    if not module or not attr:
+        raise ValueError(f"controller {target!r} must be given as module:Class")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"controller {target}: cannot import module {module!r} ({exc})") from None
+    cls = getattr(mod, attr, None)
+    if cls is None:
+        raise ValueError(f"controller {target}: module {module!r} has no attribute {attr!r}")
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise ValueError(f"controller {target}: {attr} is not a subclass of controllers.base.Controller")
+    return cls
+
+
+# --- the benchmark's own controllers --------------------------------------------------------------
+register_controller("pid", "controllers.pid:PIDController")
+register_controller("lmpc", "controllers.mpc:LinearMPC")
+register_controller("nmpc", "controllers.mpc:NonlinearMPC")
+register_controller("ddpg", "controllers.ddpg:DDPGController")
+register_controller("ddpg_pretrained", "controllers.ddpg:DDPGController", options={"variant": "pretrained"},
+                    color="tab:orange", needs_pretrain_case=True)
