@@ -1,9 +1,10 @@
 """Regression check of a run's metrics against a committed baseline.
 
-Tolerances are per metric and per kind of controller: tight for the deterministic controllers
-(pid, lmpc, nmpc: the same code gives the same numbers up to floating-point noise across
-machines), looser for DDPG (training is seeded, but the floating-point order of BLAS kernels may
-differ across machines), none for wall times (shared, noisy machines).
+Tolerances are per metric and per kind of controller: tight for the controllers whose class
+declares ``deterministic = True`` (the same code gives the same numbers up to floating-point noise
+across machines), looser for learners (training is seeded, but the floating-point order of BLAS
+kernels may differ across machines), none for wall times (shared, noisy machines).  A baseline
+row naming a controller that is not registered is an error, not a loose tolerance.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .profiles import DETERMINISTIC
+from .profiles import controller_entry
 
 __all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "DEFAULT_BASELINE"]
 
@@ -36,7 +37,7 @@ class Tolerance:
 
 #: metrics never checked: wall-clock times
 UNCHECKED = ("act_us_*", "learn_us_*", "*_s", "updates_per_s*")
-#: (pattern, deterministic tolerance, DDPG tolerance); first match wins
+#: (pattern, deterministic tolerance, learner tolerance); first match wins
 TOLERANCES: list[tuple[str, Tolerance, Tolerance]] = [
     ("bound_violations", Tolerance(0.0, 0.0), Tolerance(0.5, 20.0)),
     ("solve_failures", Tolerance(0.0, 0.0), Tolerance(0.0, 0.0)),
@@ -53,7 +54,7 @@ def tolerance_for(controller: str, metric: str) -> Tolerance | None:
     """The tolerance of ``metric`` for ``controller``; None for metrics that are not checked."""
     if any(fnmatch.fnmatch(metric, p) for p in UNCHECKED):
         return None
-    det = controller in DETERMINISTIC
+    det = controller_entry(controller).deterministic
     for pattern, t_det, t_ddpg in TOLERANCES:
         if fnmatch.fnmatch(metric, pattern):
             return t_det if det else t_ddpg

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 import tempfile
 from pathlib import Path
 
-from .profiles import CASE_NAMES, CONTROLLER_NAMES, PROFILES
+from .profiles import PROFILES, case_names, controller_names
 
 __all__ = ["main"]
 
@@ -25,6 +24,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
+    cases, ctrls = case_names(), controller_names()
     p = Parser(prog="python -m bench", description="DDPG vs MPC vs PID process-control benchmark.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
 
@@ -32,10 +32,11 @@ def _parser() -> argparse.ArgumentParser:
                        description="Run the benchmark, or part of it, into a run folder; resumes: finished "
                                    "cells in --out are skipped. Writes metrics.csv, summary.md, figures/.")
     r.add_argument("--all", action="store_true", help="every controller on every case")
-    r.add_argument("--case", action="append", choices=CASE_NAMES, metavar="CASE",
-                   help=f"case to run (repeatable): {', '.join(CASE_NAMES)}")
-    r.add_argument("--controller", action="append", choices=CONTROLLER_NAMES, metavar="CTRL",
-                   help=f"controller to run (repeatable): {', '.join(CONTROLLER_NAMES)}")
+    r.add_argument("--case", action="append", choices=cases, metavar="CASE",
+                   help=f"case to run (repeatable): {', '.join(cases)}")
+    r.add_argument("--controller", action="append", metavar="CTRL",
+                   help=f"controller to run (repeatable): {', '.join(ctrls)}, or module:Class of your own "
+                        "controllers.base.Controller subclass")
     r.add_argument("--profile", default="standard", choices=sorted(PROFILES), help="budget profile (default standard)")
     r.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default: the profile's)")
     r.add_argument("--out", default=None, help="run folder (default results/<profile>)")
@@ -47,8 +48,8 @@ def _parser() -> argparse.ArgumentParser:
                         description="Time act() of every controller on every case (as in the runner, one at a "
                                     "time) and DDPG training updates/s; prints figures and writes perf.csv.")
     pf.add_argument("--out", default="results/perf", help="folder for perf.csv (default results/perf)")
-    pf.add_argument("--case", action="append", choices=CASE_NAMES, metavar="CASE")
-    pf.add_argument("--controller", action="append", choices=CONTROLLER_NAMES, metavar="CTRL")
+    pf.add_argument("--case", action="append", choices=cases, metavar="CASE")
+    pf.add_argument("--controller", action="append", metavar="CTRL", help="a registered name or module:Class")
     pf.add_argument("--ddpg-seconds", type=float, default=3.0, help="duration of the DDPG update benchmark")
 
     c = sub.add_parser("check", help="compare a run's metrics with the committed baseline",
@@ -77,7 +78,7 @@ def _run_folder(path: str) -> Path:
 
 
 def cmd_run(a: argparse.Namespace) -> int:
-    from .experiment import RunFolderError, run_benchmark
+    from .experiment import run_benchmark
     if not a.all and not a.case and not a.controller:
         raise UsageError("say what to run: --all, or --case/--controller (repeatable)")
     if a.jobs is not None and a.jobs < 1:
@@ -85,10 +86,11 @@ def cmd_run(a: argparse.Namespace) -> int:
     if a.seeds is not None and a.seeds < 1:
         raise UsageError(f"--seeds must be ≥ 1, got {a.seeds}")
     out = a.out or os.path.join("results", a.profile)
+    _resolve_controllers(a.controller)
     try:
         res = run_benchmark(a.profile, out, cases=None if a.all else a.case, controllers=None if a.all else a.controller,
                             seeds=a.seeds, jobs=a.jobs, progress=not a.quiet)
-    except RunFolderError as exc:
+    except ValueError as exc:   # RunFolderError, or a selection that plans no cells
         raise UsageError(str(exc)) from None
     if not a.no_report:
         _report(Path(out))
@@ -98,6 +100,16 @@ def cmd_run(a: argparse.Namespace) -> int:
         print("failed cells: " + ", ".join(res["failed"]) + f" (tracebacks in {out}/errors/)", file=sys.stderr)
         return 1
     return 0
+
+
+def _resolve_controllers(names: list[str] | None) -> None:
+    """Check every ``--controller`` (a registered name or ``module:Class``, which is registered)."""
+    from .profiles import controller_entry
+    for n in names or []:
+        try:
+            controller_entry(n)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
 
 
 def _report(run_dir: Path) -> None:
@@ -120,6 +132,7 @@ def cmd_perf(a: argparse.Namespace) -> int:
         Path(a.out).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {a.out} is not writable: {exc}") from None
+    _resolve_controllers(a.controller)
     run_perf(a.out, cases=a.case, controllers=a.controller, ddpg_seconds=a.ddpg_seconds)
     return 0
 
@@ -147,7 +160,12 @@ def cmd_check(a: argparse.Namespace) -> int:
     missing = {"case", "controller", "seed", "metric", "value"} - set(base.columns)
     if missing:
         raise UsageError(f"baseline {baseline} lacks columns {sorted(missing)}")
-    failures = compare(run, base)
+    from .experiment import register_external, run_config
+    try:
+        register_external(run_config(run_dir).get("external_controllers", {}))
+        failures = compare(run, base)
+    except ValueError as exc:
+        raise UsageError(f"cannot check {run_dir}: {exc}") from None
     n = len(base)
     if failures:
         print(f"check FAILED: {len(failures)} of {n} baseline metrics of {run_dir} outside tolerance:")
@@ -187,10 +205,3 @@ def main(argv: list[str] | None = None) -> int:
 
 def _sigterm(signum, frame):  # pragma: no cover - turn SIGTERM into the SIGINT path
     raise KeyboardInterrupt
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from .runner import on_sigint
-    signal.signal(signal.SIGTERM, _sigterm)
-    signal.signal(signal.SIGINT, on_sigint)
-    sys.exit(main())

@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from .io import atomic_write_json, atomic_write_text, read_json, to_jsonable
-from .profiles import CASE_NAMES, Profile, controller_entry, controllers_for_case, get_profile
+from .profiles import Profile, case_names, controller_entry, controllers_for_case, get_profile
 
 __all__ = ["Cell", "plan_cells", "run_cell", "run_benchmark", "collect_metrics", "RunFolderError",
            "METRIC_COLUMNS"]
@@ -54,53 +54,76 @@ class Cell:
 
 def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers: Iterable[str] | None = None,
                seeds: int | None = None) -> list[Cell]:
-    cases = list(CASE_NAMES if not cases else cases)
+    """The cells of a selection: every registered case (or ``cases``) × every registered controller
+    that applies to it (or ``controllers``: registered names or ``module:Class``) × seeds.
+    Repeated names count once."""
+    import plants
+    known = case_names()
+    cases = list(dict.fromkeys(known if not cases else cases))
     for c in cases:
-        if c not in CASE_NAMES:
-            raise ValueError(f"unknown case {c!r}; allowed: {list(CASE_NAMES)}")
-    wanted = None if not controllers else list(controllers)
-    if wanted:
-        for c in wanted:
-            controller_entry(c)  # validates the name
+        if c not in known:
+            raise ValueError(f"unknown case {c!r}; allowed: {list(known)}")
+    wanted = None if not controllers else [controller_entry(c).name for c in dict.fromkeys(controllers)]
     n = profile.seeds if seeds is None else seeds
-    if n < 1:
-        raise ValueError(f"--seeds must be ≥ 1, got {n}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"--seeds must be an integer ≥ 1, got {n!r}")
     cells = []
     for case in cases:
-        for ctrl in controllers_for_case(case):
-            if wanted is not None and ctrl not in wanted:
-                continue
-            cells.extend(Cell(case, ctrl, s) for s in range(n))
+        applicable = controllers_for_case(case)
+        if wanted is None:
+            names = list(applicable)
+        else:
+            case_obj = plants.make_case(case)
+            names = [c for c in wanted if controller_entry(c).applies_to(case_obj)]
+        cells.extend(Cell(case, ctrl, s) for ctrl in names for s in range(n))
     if not cells:
-        raise ValueError("no cells to run for that selection (ddpg_pretrained runs only on plant_change)")
+        raise ValueError("no cells to run for that selection (a pretrained variant runs only on cases that name "
+                         "a pretraining case, e.g. plant_change)")
     return cells
 
 
-#: where a run keeps its trained DDPG agents (``cache_dir``): the pretrained plant_change variant
-#: then loads the siso agent of the same seed instead of training it again, and a resumed run
-#: reloads the agents an interrupted one had finished training.  Not committed (checkpoints).
+#: where a run keeps its trained agents (a controller's ``cache_dir`` option): the pretrained
+#: plant_change variant then loads the siso agent of the same seed instead of training it again,
+#: and a resumed run reloads the agents an interrupted one had finished training.  Not committed.
 AGENTS_DIR = "ddpg_agents"
 
 
 def build_controller(cell: Cell, profile: Profile, out: str | Path | None = None) -> Any:
-    import dataclasses
-
     import plants
-    from controllers import controller_class, make_controller
+    from controllers import make_controller
     case = plants.make_case(cell.case, seed=cell.seed)
-    reg, _ = controller_entry(cell.controller)
+    e = controller_entry(cell.controller)
     config = profile.controller_config(cell.controller, cell.seed)
-    options = {f.name for f in dataclasses.fields(controller_class(reg).config_class)}  # type: ignore[attr-defined]
-    if out is not None and "cache_dir" in options:
+    if out is not None and "cache_dir" in e.config_fields():
         config.setdefault("cache_dir", str(Path(out) / AGENTS_DIR))
-    return case, make_controller(reg, case, **config)
+    return case, make_controller(cell.controller, case, **config)
 
 
 def _cell_order(cell: Cell) -> tuple:
-    """DDPG cells first (they train for minutes, so the pool does not end on one straggler);
-    siso's before ``ddpg_pretrained`` (which reuses the siso agent of its seed), that last."""
-    ddpg = cell.controller.startswith("ddpg")
-    return (not ddpg, cell.controller == "ddpg_pretrained", CASE_NAMES.index(cell.case), cell.seed)
+    """Learning controllers first (they train for minutes, so the pool does not end on one
+    straggler); a variant pretrained on another case's agent (which it reuses) after that case's
+    cells; then by case and seed."""
+    e = controller_entry(cell.controller)
+    return (e.deterministic, e.needs_pretrain_case, case_names().index(cell.case), cell.seed)
+
+
+def external_controllers(cells: Iterable[Cell]) -> dict[str, str]:
+    """``{name: "module:Class"}`` of the cells' controllers that are not the benchmark's own
+    (recorded in config.json and re-registered in workers and by ``report``/``check``)."""
+    out = {}
+    for c in cells:
+        e = controller_entry(c.controller)
+        if not e.target.startswith("controllers."):
+            out[e.name] = e.target
+    return out
+
+
+def register_external(targets: dict[str, str]) -> None:
+    """Register controllers recorded by :func:`external_controllers` (idempotent)."""
+    from controllers.registry import REGISTRY, resolve
+    for name, target in targets.items():
+        if name not in REGISTRY:
+            resolve(target)
 
 
 def run_cell(cell: Cell, profile_name: str, out: str) -> dict[str, Any]:
@@ -135,12 +158,16 @@ def _describe(ctrl: Any) -> Any:
         return {"error": repr(exc)}
 
 
-def _warm_up_ddpg() -> None:
-    """Compile the DDPG kernels once here, so parallel workers load numba's cache rather than
-    writing it at the same time."""
-    from controllers.ddpg.fast import warm_up_kernels
+def _warm_up(cells: Iterable[Cell]) -> None:
+    """Call each controller class's optional ``warm_up()`` once here, before the workers start
+    (DDPG compiles its kernels, so that parallel workers load numba's cache rather than writing
+    it at the same time)."""
     _single_thread()
-    warm_up_kernels()
+    classes = {controller_entry(c.controller).cls() for c in cells}
+    for cls in sorted(classes, key=lambda k: k.__name__):
+        hook = getattr(cls, "warm_up", None)
+        if callable(hook):
+            hook()
 
 
 def _single_thread() -> None:
@@ -150,8 +177,10 @@ def _single_thread() -> None:
         torch.set_num_threads(1)
 
 
-def _worker(cell: Cell, profile_name: str, out: str) -> tuple[Cell, dict[str, Any] | None, str | None]:
+def _worker(cell: Cell, profile_name: str, out: str,
+            external: dict[str, str] | None = None) -> tuple[Cell, dict[str, Any] | None, str | None]:
     try:
+        register_external(external or {})
         return cell, run_cell(cell, profile_name, out), None
     except Exception:
         return cell, None, traceback.format_exc()
@@ -198,8 +227,9 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     cfg = read_json(cfg_path) if cfg_path.exists() else {"profile": profile.name, "cells": []}
     known = {tuple(c) for c in cfg.get("cells", [])}
     cfg["cells"] = sorted(known | {(c.case, c.controller, c.seed) for c in cells})
-    cfg.update(profile=profile.name, profile_description=profile.description, ddpg_profile=profile.ddpg_profile,
-               controller_config=profile.config, python=sys.version.split()[0], platform=platform.platform(),
+    external = {**cfg.get("external_controllers", {}), **external_controllers(cells)}
+    cfg.update(profile=profile.name, profile_description=profile.description, controller_config=profile.config,
+               external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
                versions=_versions(), code_version=_code_version())
     atomic_write_json(cfg_path, cfg)
 
@@ -210,16 +240,16 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     failed: list[tuple[str, str]] = []
     bar = _progress(len(cells), len(cells) - len(todo), progress)
     todo.sort(key=_cell_order)
-    if jobs > 1 and any(controller_entry(c.controller)[0] == "ddpg" for c in todo):
-        _warm_up_ddpg()
+    if jobs > 1:
+        _warm_up(todo)
     try:
         if jobs == 1:
             for cell in todo:
-                _, _, err = _worker(cell, profile.name, str(out))
+                _, _, err = _worker(cell, profile.name, str(out), external)
                 _tick(bar, cell, err, failed)
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                pending = {pool.submit(_worker, c, profile.name, str(out)) for c in todo}
+                pending = {pool.submit(_worker, c, profile.name, str(out), external) for c in todo}
                 try:
                     while pending:
                         finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -299,6 +329,22 @@ def collect_metrics(out: str | Path) -> pd.DataFrame:
 
 def load_records(out: str | Path) -> list[dict[str, Any]]:
     return [read_json(p) for p in sorted((Path(out) / "cells").glob("*.json"))]
+
+
+def register_known(cfg: dict[str, Any]) -> None:
+    """Register a run's external controllers for reporting; one whose module cannot be imported
+    any more is reported under its name only (no label, no colour)."""
+    for name, target in (cfg.get("external_controllers") or {}).items():
+        try:
+            register_external({name: target})
+        except ValueError:
+            pass
+
+
+def run_config(out: str | Path) -> dict[str, Any]:
+    """The run's ``config.json`` (``{}`` when absent)."""
+    p = Path(out) / "config.json"
+    return read_json(p) if p.is_file() else {}
 
 
 def is_run_folder(path: str | Path) -> bool:

@@ -14,32 +14,34 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from .experiment import load_records  # noqa: E402
-from .profiles import CASE_NAMES, CONTROLLER_NAMES  # noqa: E402
+from .profiles import case_names, controller_names, is_deterministic, label_color, ordered  # noqa: E402
 from .runner import Trajectory  # noqa: E402
 from .stats import summarise  # noqa: E402
 
 __all__ = ["write_figures"]
 
-COLORS = {"pid": "tab:blue", "lmpc": "tab:green", "nmpc": "tab:purple", "ddpg": "tab:red",
-          "ddpg_pretrained": "tab:orange"}
+#: file name of the learning-curves figure (also linked by the paper report)
+LEARNING_CURVES = "learning_curves.png"
+#: a zoom window around each plant-change event: this many steps before and after it
+ZOOM_BEFORE, ZOOM_AFTER = 100, 1600
 
 
-def _save(fig: Any, out: Path) -> None:
-    """Write a PNG atomically (temporary file, then rename)."""
+def _save(fig: Any, out: Path) -> Path:
+    """Lay out and write a PNG atomically (temporary file, then rename); returns ``out``."""
     import os
+    fig.tight_layout()
     tmp = out.with_name(f".{out.name}.tmp.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
     os.replace(tmp, out)
+    return out
 
 
 def _load_trajs(run_dir: Path, case: str, seed: int = 0) -> dict[str, Trajectory]:
-    out = {}
-    for ctrl in CONTROLLER_NAMES:
-        p = run_dir / "trajectories" / f"{case}__{ctrl}__seed{seed}.npz"
-        if p.exists():
-            out[ctrl] = Trajectory.load(str(p))
-    return out
+    """The trajectories of ``case`` and ``seed`` in the run, by controller, in registry order."""
+    found = {p.name[len(case) + 2:-len(f"__seed{seed}.npz")]: p
+             for p in (run_dir / "trajectories").glob(f"{case}__*__seed{seed}.npz")}
+    return {ctrl: Trajectory.load(str(found[ctrl])) for ctrl in ordered(found, controller_names())}
 
 
 def _labels(case: str) -> tuple[list[str], list[str], str]:
@@ -63,10 +65,11 @@ def response_figure(run_dir: Path, case: str, out: Path, window: tuple[int, int]
     sl = slice(*window) if window else slice(None)
     for ctrl, tr in trajs.items():
         t = tr.t[sl]
+        label, color = label_color(ctrl)
         for j in range(ny):
-            axes[j].plot(t, tr.y[sl, j], color=COLORS.get(ctrl), lw=1.2, label=ctrl)
+            axes[j].plot(t, tr.y[sl, j], color=color, lw=1.2, label=label)
         for j in range(nu):
-            axes[ny + j].step(t, tr.u[sl, j], where="post", color=COLORS.get(ctrl), lw=1.0, label=ctrl)
+            axes[ny + j].step(t, tr.u[sl, j], where="post", color=color, lw=1.0, label=label)
     t = any_t.t[sl]
     for j in range(ny):
         axes[j].plot(t, any_t.y_sp[sl, j], "k--", lw=1.0, label="setpoint")
@@ -84,9 +87,7 @@ def response_figure(run_dir: Path, case: str, out: Path, window: tuple[int, int]
     axes[0].legend(loc="best", fontsize=8, ncol=3)
     axes[-1].set_xlabel(f"time [{tu}]")
     fig.suptitle(f"{case}: outputs and inputs (seed 0; dotted lines are the input bounds)")
-    fig.tight_layout()
-    _save(fig, out)
-    return out
+    return _save(fig, out)
 
 
 def _curve(rec: dict[str, Any]) -> np.ndarray | None:
@@ -97,95 +98,111 @@ def _curve(rec: dict[str, Any]) -> np.ndarray | None:
 
 
 def learning_curves_figure(run_dir: Path, out: Path) -> Path | None:
-    recs = [r for r in load_records(run_dir) if r["cell"]["controller"] == "ddpg"]
-    by_case: dict[str, list[np.ndarray]] = {}
-    for r in recs:
-        c = _curve(r)
+    """Per case, the episode returns of every learning controller trained offline (mean over
+    seeds and the min–max band)."""
+    by_case: dict[str, dict[str, list[np.ndarray]]] = {}
+    for r in load_records(run_dir):
+        ctrl = r["cell"]["controller"]
+        c = None if is_deterministic(ctrl) else _curve(r)
         if c is not None and c.size:
-            by_case.setdefault(r["cell"]["case"], []).append(c)
+            by_case.setdefault(r["cell"]["case"], {}).setdefault(ctrl, []).append(c)
     if not by_case:
         return None
-    cases = [c for c in CASE_NAMES if c in by_case]
+    cases = ordered(by_case, case_names())
     fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.4), squeeze=False)
     for ax, case in zip(axes[0], cases):
-        curves = by_case[case]
-        n = min(len(c) for c in curves)
-        A = np.stack([c[:n] for c in curves])
-        k = max(1, n // 50)
-        if k > 1:  # moving average for readability
-            A = np.stack([np.convolve(a, np.ones(k) / k, mode="valid") for a in A])
-        x = np.arange(A.shape[1]) + k
-        ax.plot(x, A.mean(axis=0), color=COLORS["ddpg"], label=f"mean of {len(curves)} seeds")
-        if len(curves) > 1:
-            ax.fill_between(x, A.min(axis=0), A.max(axis=0), color=COLORS["ddpg"], alpha=0.2, label="min–max")
+        for ctrl in ordered(by_case[case], controller_names()):
+            curves = by_case[case][ctrl]
+            label, color = label_color(ctrl)
+            n = min(len(c) for c in curves)
+            A = np.stack([c[:n] for c in curves])
+            k = max(1, n // 50)
+            if k > 1:  # moving average for readability
+                A = np.stack([np.convolve(a, np.ones(k) / k, mode="valid") for a in A])
+            x = np.arange(A.shape[1]) + k
+            ax.plot(x, A.mean(axis=0), color=color, label=f"{label}: mean of {len(curves)} seeds")
+            if len(curves) > 1:
+                ax.fill_between(x, A.min(axis=0), A.max(axis=0), color=color, alpha=0.2)
         ax.set_title(case)
         ax.set_xlabel("episode")
-        ax.set_ylabel("episode return" + (f" (moving avg {k})" if k > 1 else ""))
+        ax.set_ylabel("episode return (moving average)")
         ax.legend(fontsize=8)
-    fig.suptitle("DDPG learning curves (paper Fig. 6)")
-    fig.tight_layout()
-    _save(fig, out)
-    return out
+    fig.suptitle("Learning curves (paper Fig. 6); bands: min–max over seeds")
+    return _save(fig, out)
+
+
+def _metric(df: pd.DataFrame, metric: str) -> tuple[pd.DataFrame, list[str]]:
+    """The rows of one metric and the cases present, in registry order."""
+    sub = df[df.metric == metric]
+    return sub, ordered(sub.case, case_names())
 
 
 def act_time_figure(df: pd.DataFrame, out: Path) -> Path | None:
-    sub = df[df.metric == "act_us_median"]
+    sub, cases = _metric(df, "act_us_median")
     if sub.empty:
         return None
-    cases = [c for c in CASE_NAMES if c in set(sub.case)]
-    ctrls = [c for c in CONTROLLER_NAMES if c in set(sub.controller)]
+    ctrls = ordered(sub.controller, controller_names())
     fig, ax = plt.subplots(figsize=(8, 3.8))
     w = 0.8 / max(1, len(ctrls))
     for i, ctrl in enumerate(ctrls):
         vals = [sub[(sub.case == c) & (sub.controller == ctrl)].value.median() for c in cases]
-        ax.bar(np.arange(len(cases)) + i * w, vals, w, label=ctrl, color=COLORS.get(ctrl))
+        label, color = label_color(ctrl)
+        ax.bar(np.arange(len(cases)) + i * w, vals, w, label=label, color=color)
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(cases)) + w * (len(ctrls) - 1) / 2, cases)
     ax.set_ylabel("median action time [µs] (log)")
     ax.legend(fontsize=8, ncol=len(ctrls))
     ax.set_title("Compute time per action")
-    fig.tight_layout()
-    _save(fig, out)
-    return out
+    return _save(fig, out)
 
 
 def iae_bars_figure(df: pd.DataFrame, out: Path) -> Path | None:
-    sub = df[df.metric == "iae_norm"]
+    sub, cases = _metric(df, "iae_norm")
     if sub.empty:
         return None
-    cases = [c for c in CASE_NAMES if c in set(sub.case)]
     fig, axes = plt.subplots(1, len(cases), figsize=(3.4 * len(cases), 3.4), squeeze=False)
     for ax, case in zip(axes[0], cases):
         cs = sub[sub.case == case]
-        ctrls = [c for c in CONTROLLER_NAMES if c in set(cs.controller)]
+        ctrls = ordered(cs.controller, controller_names())
         means, lo, hi = [], [], []
         for ctrl in ctrls:
             s = summarise(cs[cs.controller == ctrl].value.to_numpy())
             means.append(s["mean"])
             lo.append(s["mean"] - s["ci_low"])
             hi.append(s["ci_high"] - s["mean"])
-        ax.bar(range(len(ctrls)), means, yerr=[lo, hi], capsize=3, color=[COLORS.get(c) for c in ctrls])
-        ax.set_xticks(range(len(ctrls)), ctrls, rotation=30, fontsize=8)
+        ax.bar(range(len(ctrls)), means, yerr=[lo, hi], capsize=3, color=[label_color(c)[1] for c in ctrls])
+        ax.set_xticks(range(len(ctrls)), [label_color(c)[0] for c in ctrls], rotation=30, fontsize=8)
         ax.set_title(case)
         ax.set_ylabel("IAE / Σ|step|")
         if np.nanmax(means) / max(np.nanmin(means), 1e-12) > 30:
             ax.set_yscale("log")
     fig.suptitle("Normalised IAE, mean and 95 % bootstrap CI over seeds")
-    fig.tight_layout()
-    _save(fig, out)
-    return out
+    return _save(fig, out)
 
 
 def write_figures(run_dir: str | Path) -> list[Path]:
+    """Every figure of the run folder (registers the run's external controllers for their labels)."""
+    from plants import make_case
+
+    from .experiment import register_known
+    from .io import read_json
     run_dir = Path(run_dir)
+    if (run_dir / "config.json").is_file():
+        register_known(read_json(run_dir / "config.json"))
     fdir = run_dir / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
     df = pd.read_csv(run_dir / "metrics.csv")
+    cases = ordered(df.case, case_names())
     made = []
-    for case in CASE_NAMES:
+    for case in cases:
         made.append(response_figure(run_dir, case, fdir / f"{case}_response.png"))
-    made.append(response_figure(run_dir, "plant_change", fdir / "plant_change_zoom.png", window=(2900, 4600)))
-    made.append(learning_curves_figure(run_dir, fdir / "ddpg_learning_curves.png"))
+    for case in cases:
+        events = make_case(case).events
+        if events:  # the run around its first plant change
+            t = events[0].t
+            made.append(response_figure(run_dir, case, fdir / f"{case}_zoom.png",
+                                        window=(max(0, t - ZOOM_BEFORE), t + ZOOM_AFTER)))
+    made.append(learning_curves_figure(run_dir, fdir / LEARNING_CURVES))
     made.append(act_time_figure(df, fdir / "act_time.png"))
     made.append(iae_bars_figure(df, fdir / "iae_norm.png"))
     return [p for p in made if p is not None]

@@ -2,35 +2,43 @@
 
 The paper's claims case by case next to what the run measured, its figures beside ours, and the
 Section 7 DRL-vs-MPC analogy (7.1 model … 7.5 optimisation) as a table filled with the run's
-numbers.  Everything quoted from the paper is in ``CLAIMS``; everything else comes from the run.
+numbers.  Everything quoted from the paper is in the cases' ``paper`` attribute
+(:mod:`plants.cases`); everything else comes from the run.  The figures are linked from the run
+folder, not copied.
 """
 from __future__ import annotations
 
 import math
-import shutil
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED, REGISTRY
+
 from .experiment import load_records
+from .figures import LEARNING_CURVES
 from .io import atomic_write_text, read_json
 from .report import fmt
 
-__all__ = ["write_paper_report", "CLAIMS"]
+__all__ = ["write_paper_report"]
 
-#: what the paper says, per case (seed text §6; figures named as in the paper)
-CLAIMS = {
-    "siso": ("Case 1, paper machine (Figs. 6–8)", "Learned with reward eq. 17; the learned policy tracks "
-             "setpoint changes (output and input responses shown, no numbers given)."),
-    "mimo": ("Case 2, distillation column (Fig. 10)", "Learned with reward eq. 17; tracks both compositions "
-             "(responses shown, no numbers given)."),
-    "hvac": ("Case 3, heating coil (Figs. 11–12)", "Eq. 17 gave an offset and did not learn; with the discrete "
-             "polar reward eq. 18 the response is smooth and offset-free."),
-    "plant_change": ("Case 4, plant change (Figs. 13–14)", "Online learning at setpoint 2: learned by ≈ 2700 s; "
-                     "after the gain doubled, re-learned ≈ 1500 s after the change."),
-}
+def _paper_cases() -> list[Any]:
+    """The registered cases the paper has (``Case.paper`` set), in registry order."""
+    import plants
+    cases = [plants.make_case(n) for n in plants.case_names()]
+    return [c for c in cases if c.paper is not None]
+
+
+def _pick(cases: list[Any], key: Any) -> str:
+    """The name of the case that maximises ``key`` (the paper's examples for a §7 row)."""
+    return max(cases, key=key).name
+
+
+def _classical() -> list[str]:
+    return [n for n, e in REGISTRY.items() if e.deterministic and e.target.startswith("controllers.")]
 
 
 def _val(df: pd.DataFrame, case: str, ctrl: str, metric: str, how: str = "mean") -> float:
@@ -46,20 +54,20 @@ def _n_nan(df: pd.DataFrame, case: str, ctrl: str, metric: str) -> tuple[int, in
     return int(np.sum(~np.isfinite(v))), int(v.size)
 
 
-def _verdict(df: pd.DataFrame, case: str) -> str:
-    off = _val(df, case, "ddpg", "offset_over_eps")
+def _verdict(df: pd.DataFrame, case: Any) -> str:
+    name = case.name
+    off = _val(df, name, PAPER_AGENT, "offset_over_eps")
     if math.isnan(off):
         return "not run"
-    if case == "plant_change":
-        tl_nan, n = _n_nan(df, case, "ddpg", "t_learn")
-        tr_nan, _ = _n_nan(df, case, "ddpg", "t_recover")
+    if case.events:
         parts = []
-        for ctrl, label in (("ddpg", "online from scratch"), ("ddpg_pretrained", "pretrained on siso")):
-            tl_nan, n = _n_nan(df, case, ctrl, "t_learn")
-            tr_nan, _ = _n_nan(df, case, ctrl, "t_recover")
+        for ctrl, label in ((PAPER_AGENT, "online from scratch"),
+                            (PAPER_AGENT_PRETRAINED, f"pretrained on {case.pretrain_case}")):
+            tl_nan, n = _n_nan(df, name, ctrl, "t_learn")
+            tr_nan, _ = _n_nan(df, name, ctrl, "t_recover")
             if n:
-                parts.append(f"{label}: t_learn {fmt(_val(df, case, ctrl, 't_learn'), 0)} s ({n - tl_nan}/{n} seeds "
-                             f"learned), t_recover {fmt(_val(df, case, ctrl, 't_recover'), 0)} s "
+                parts.append(f"{label}: t_learn {fmt(_val(df, name, ctrl, 't_learn'), 0)} s ({n - tl_nan}/{n} seeds "
+                             f"learned), t_recover {fmt(_val(df, name, ctrl, 't_recover'), 0)} s "
                              f"({n - tr_nan}/{n} recovered)")
         return "; ".join(parts)
     ok = "reproduced" if off <= 2.0 else "not reproduced"
@@ -67,80 +75,99 @@ def _verdict(df: pd.DataFrame, case: str) -> str:
 
 
 def _claims_table(df: pd.DataFrame) -> str:
-    rows = ["| case | the paper | DDPG here | best classical here (IAE norm) | DDPG IAE norm |",
+    rows = [f"| case | the paper | {PAPER_AGENT} here | best classical here (IAE norm) | {PAPER_AGENT} IAE norm |",
             "|---|---|---|---|---|"]
-    for case, (title, claim) in CLAIMS.items():
-        best = min(((c, _val(df, case, c, "iae_norm")) for c in ("pid", "lmpc", "nmpc")),
+    for case in _paper_cases():
+        title, claim = case.paper
+        best = min(((c, _val(df, case.name, c, "iae_norm")) for c in _classical()),
                    key=lambda t: (math.isnan(t[1]), t[1]))
         rows.append(f"| {title} | {claim} | {_verdict(df, case)} | {best[0]} {fmt(best[1], 3)} | "
-                    f"{fmt(_val(df, case, 'ddpg', 'iae_norm'), 3)} |")
+                    f"{fmt(_val(df, case.name, PAPER_AGENT, 'iae_norm'), 3)} |")
     return "\n".join(rows) + "\n"
 
 
 def _analogy_table(df: pd.DataFrame, recs: list[dict[str, Any]]) -> str:
-    def rec_val(ctrl: str, key: str, case: str | None = None) -> float:
+    """Section 7 with numbers.  The example case of each row is chosen by what it has: the most
+    outputs (7.3 prediction on the ill-conditioned column), measured disturbances (7.4 hidden
+    states), plant-change events (7.1 adaptation)."""
+    cases = _paper_cases()
+    names = [c.name for c in cases]
+    multi = _pick(cases, lambda c: c.plant.ny)
+    disturbed = _pick(cases, lambda c: c.plant.nd)
+    changing = _pick(cases, lambda c: len(c.events))
+    classical = _classical()
+    agents = [PAPER_AGENT]
+    present = set(df.controller)
+
+    def rec_val(ctrl: str, key: str) -> float:
         vals = [float(r["prepare"][key]) for r in recs if r["cell"]["controller"] == ctrl
-                and key in r.get("prepare", {}) and (case is None or r["cell"]["case"] == case)]
+                and key in r.get("prepare", {}) and r["cell"]["case"] in names]
         return float(np.mean(vals)) if vals else float("nan")
 
-    train_steps = rec_val("ddpg", "train_steps")
-    train_s = rec_val("ddpg", "train_s")
-    pid_tune = rec_val("pid", "tuning_s")
-    bv = {c: sum(_val(df, k, c, "bound_violations") for k in CLAIMS if not math.isnan(_val(df, k, c, "bound_violations")))
-          for c in ("pid", "lmpc", "nmpc", "ddpg")}
-    fails = {c: sum(_val(df, k, c, "solve_failures") for k in CLAIMS if not math.isnan(_val(df, k, c, "solve_failures")))
-             for c in ("lmpc", "nmpc")}
-    act = {c: _val(df, "mimo", c, "act_us_median", "median") for c in ("pid", "lmpc", "nmpc", "ddpg")}
-    act_h = {c: _val(df, "hvac", c, "act_us_median", "median") for c in ("pid", "lmpc", "nmpc", "ddpg")}
-    rec_pc = {c: _val(df, "plant_change", c, "t_recover") for c in ("pid", "lmpc", "nmpc", "ddpg", "ddpg_pretrained")}
+    def summed(ctrl: str, metric: str) -> float:
+        vals = [_val(df, k, ctrl, metric) for k in names]
+        return float(sum(v for v in vals if not math.isnan(v)))
+
+    def per(ctrls: list[str], value: Any, decimals: int, unit: str = "") -> str:
+        return ", ".join(f"{c} {fmt(value(c), decimals)}{unit}" for c in ctrls if c in present)
+
+    design = per(classical, lambda c: _val(df, names[0], c, "prepare_s"), 2, " s")
+    failing = [c for c in classical if c in present and any(
+        not math.isnan(_val(df, k, c, "solve_failures")) for k in names)]
     rows = [
         "| §7 | MPC (paper's view) | DRL (paper's view) | measured here |",
         "|---|---|---|---|",
         f"| 7.1 Model | needs an explicit model | learns from interaction, adapts when the plant changes | "
-        f"MPC/PID designed from the nominal model in seconds (PID tuning {fmt(pid_tune, 2)} s); DDPG needed "
-        f"{fmt(train_steps, 0)} training steps ({fmt(train_s, 0)} s) per case. After the gain doubled, "
-        f"t_recover: pid {fmt(rec_pc['pid'], 0)} s, lmpc {fmt(rec_pc['lmpc'], 0)} s, nmpc {fmt(rec_pc['nmpc'], 0)} s, "
-        f"ddpg (online) {fmt(rec_pc['ddpg'], 0)} s, ddpg pretrained {fmt(rec_pc['ddpg_pretrained'], 0)} s |",
+        f"the classical controllers are designed from the nominal model in seconds ({names[0]} design time: "
+        f"{design}); {PAPER_AGENT} needed {fmt(rec_val(PAPER_AGENT, 'train_steps'), 0)} training steps "
+        f"({fmt(rec_val(PAPER_AGENT, 'train_s'), 0)} s) per case. After the plant change of {changing}, t_recover: "
+        f"{per(classical + agents + [PAPER_AGENT_PRETRAINED], lambda c: _val(df, changing, c, 't_recover'), 0, ' s')} |",
         f"| 7.2 Constraints | hard constraints in the optimisation | via reward and eq. 21 gradient inversion | "
-        f"raw outputs outside the input bounds (steps, summed over cases): lmpc {fmt(bv['lmpc'], 0)}, "
-        f"nmpc {fmt(bv['nmpc'], 0)}, pid {fmt(bv['pid'], 0)} (clamped inside), ddpg {fmt(bv['ddpg'], 0)} |",
+        f"raw outputs outside the input bounds (steps, summed over cases): "
+        f"{per(classical + agents, lambda c: summed(c, 'bound_violations'), 0)} |",
         f"| 7.3 Prediction | model rolled over a horizon | γ = 0.99 discounting (≈ 100-step look-ahead) | "
-        f"mimo IAE/Σ|step|: lmpc {fmt(_val(df, 'mimo', 'lmpc', 'iae_norm'), 2)}, "
-        f"nmpc {fmt(_val(df, 'mimo', 'nmpc', 'iae_norm'), 2)}, ddpg {fmt(_val(df, 'mimo', 'ddpg', 'iae_norm'), 2)}, "
-        f"pid {fmt(_val(df, 'mimo', 'pid', 'iae_norm'), 2)} |",
+        f"{multi} IAE/Σ|step|: {per(classical + agents, lambda c: _val(df, multi, c, 'iae_norm'), 2)} |",
         f"| 7.4 Hidden states | needs a state estimator | learns from outputs only | MPCs use an offset-free "
-        f"disturbance estimator; hvac (T_wo measured) IAE/Σ|step|: nmpc {fmt(_val(df, 'hvac', 'nmpc', 'iae_norm'), 2)}, "
-        f"ddpg {fmt(_val(df, 'hvac', 'ddpg', 'iae_norm'), 2)} |",
+        f"disturbance estimator; {disturbed} IAE/Σ|step|: "
+        f"{per(classical + agents, lambda c: _val(df, disturbed, c, 'iae_norm'), 2)} |",
         f"| 7.5 Optimisation | solved online every step | learned offline, one forward pass per step | "
-        f"median action time mimo: pid {fmt(act['pid'], 1)} µs, lmpc {fmt(act['lmpc'], 1)} µs, nmpc {fmt(act['nmpc'], 0)} µs, "
-        f"ddpg {fmt(act['ddpg'], 1)} µs; hvac: nmpc {fmt(act_h['nmpc'], 0)} µs, ddpg {fmt(act_h['ddpg'], 1)} µs; "
-        f"MPC solve failures: lmpc {fmt(fails['lmpc'], 0)}, nmpc {fmt(fails['nmpc'], 0)} |",
+        f"median action time {multi}: "
+        f"{per(classical + agents, lambda c: _val(df, multi, c, 'act_us_median', 'median'), 1, ' µs')}; "
+        f"{disturbed}: {per(classical + agents, lambda c: _val(df, disturbed, c, 'act_us_median', 'median'), 1, ' µs')}; "
+        f"solve failures: {per(failing, lambda c: summed(c, 'solve_failures'), 0) or 'none reported'} |",
     ]
     return "\n".join(rows) + "\n"
 
 
-def _paper_settings_section(paper_run: Path, fig_out: Path) -> list[str]:
+def _figures_link(run_dir: Path, out: Path) -> str:
+    """The run's figures folder relative to the report (the report links, never copies)."""
+    return Path(os.path.relpath(run_dir.resolve() / "figures", out.resolve())).as_posix()
+
+
+def _paper_settings_section(paper_run: Path, out: Path) -> list[str]:
     """DDPG with Table 1 exactly (a run of profile ``paper``): per case the verdict, and its curves."""
     df = pd.read_csv(paper_run / "metrics.csv")
     cfg = read_json(paper_run / "config.json")
-    rows = ["| case | DDPG, Table 1 settings | IAE norm | training steps | training s |", "|---|---|---|---|---|"]
-    for case, (title, _) in CLAIMS.items():
-        if math.isnan(_val(df, case, "ddpg", "offset_over_eps")):
+    rows = [f"| case | {PAPER_AGENT}, Table 1 settings | IAE norm | training steps | training s |",
+            "|---|---|---|---|---|"]
+    for case in _paper_cases():
+        name = case.name
+        if math.isnan(_val(df, name, PAPER_AGENT, "offset_over_eps")):
             continue
         verdict = _verdict(df, case)
-        if case == "plant_change":
-            verdict += f"; offset/ε {fmt(_val(df, case, 'ddpg', 'offset_over_eps'), 1)}"
-        rows.append(f"| {title} | {verdict} | {fmt(_val(df, case, 'ddpg', 'iae_norm'), 3)} | "
-                    f"{_val(df, case, 'ddpg', 'train_steps'):.0f} | {_val(df, case, 'ddpg', 'train_s'):.0f} |")
+        if case.events:
+            verdict += f"; offset/ε {fmt(_val(df, name, PAPER_AGENT, 'offset_over_eps'), 1)}"
+        rows.append(f"| {case.paper[0]} | {verdict} | {fmt(_val(df, name, PAPER_AGENT, 'iae_norm'), 3)} | "
+                    f"{_val(df, name, PAPER_AGENT, 'train_steps'):.0f} | {_val(df, name, PAPER_AGENT, 'train_s'):.0f} |")
     seeds = sorted({int(s) for s in df.seed.unique()})
     lines = ["## With the paper's settings (Table 1 exactly)", "",
-             f"From `{paper_run}` (profile `{cfg.get('profile')}`, DDPG only, seeds {seeds}); the table above "
-             "uses the `standard` profile, whose changes from Table 1 are listed in `controllers/ddpg/config.py`.", "",
+             f"From `{paper_run}` (profile `{cfg.get('profile')}`, {PAPER_AGENT} only, seeds {seeds}); the table "
+             "above uses the `standard` profile, whose changes from Table 1 are listed in each cell's "
+             "`changes_from_table1` and in `paper/decisions.md`.", "",
              "\n".join(rows), ""]
-    src = paper_run / "figures" / "ddpg_learning_curves.png"
+    src = paper_run / "figures" / LEARNING_CURVES
     if src.exists():
-        shutil.copyfile(src, fig_out / "paper_settings_learning_curves.png")
-        lines += ["![learning curves with Table 1 settings](figures/paper_settings_learning_curves.png)", ""]
+        lines += [f"![learning curves with Table 1 settings]({_figures_link(paper_run, out)}/{src.name})", ""]
     return lines
 
 
@@ -150,10 +177,8 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
     df = pd.read_csv(run_dir / "metrics.csv")
     cfg = read_json(run_dir / "config.json")
     recs = load_records(run_dir)
-    fig_out = out / "figures"
-    fig_out.mkdir(parents=True, exist_ok=True)
-    for p in sorted((run_dir / "figures").glob("*.png")):
-        shutil.copyfile(p, fig_out / p.name)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = _figures_link(run_dir, out)
     lines = [
         "# Reproduction: Spielberg, Gopaluni & Loewen — Process Control using Deep Reinforcement Learning", "",
         f"Generated by `python -m bench paper {run_dir}` from a run of profile `{cfg.get('profile')}` "
@@ -164,22 +189,23 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
         "The paper gives figures but no numbers for cases 1–3; 'reproduced' means the DDPG policy holds every "
         "setpoint of the fixed evaluation scenario within 2ε on average over seeds.", "",
     ]
-    figs = [("Fig. 6 (learning curve)", "ddpg_learning_curves.png"), ("Figs. 7–8 (case 1)", "siso_response.png"),
-            ("Fig. 10 (case 2)", "mimo_response.png"), ("Figs. 11–12 (case 3)", "hvac_response.png"),
-            ("Figs. 13–14 (case 4)", "plant_change_response.png"),
-            ("Case 4 around the change", "plant_change_zoom.png")]
     if paper_run is not None:
-        lines += _paper_settings_section(Path(paper_run), fig_out)
+        lines += _paper_settings_section(Path(paper_run), out)
     lines += ["## Figures (ours, in the paper's order)", ""]
+    figs = [("Fig. 6 (learning curves)", LEARNING_CURVES)]
+    for case in _paper_cases():
+        figs.append((case.paper[0], f"{case.name}_response.png"))
+        if case.events:
+            figs.append((f"{case.paper[0]}: around the change", f"{case.name}_zoom.png"))
     for title, name in figs:
-        if (fig_out / name).exists():
-            lines += [f"### {title}", "", f"![{title}](figures/{name})", ""]
+        if (run_dir / "figures" / name).exists():
+            lines += [f"### {title}", "", f"![{title}]({figures}/{name})", ""]
     lines += ["## Section 7: DRL controller analogy with MPC, with numbers", "", _analogy_table(df, recs), ""]
     summary = run_dir / "summary.md"
     if summary.exists():
         lines += ["## Full tables", "", "From the run's `summary.md`:", ""]
         body = summary.read_text(encoding="utf-8").split("\n", 1)[1]
-        lines += [body.replace("](figures/", "](figures/")]
+        lines += [body.replace("](figures/", f"]({figures}/")]
     path = out / "README.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path

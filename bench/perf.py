@@ -1,6 +1,8 @@
 """``python -m bench perf``: action time of every controller on every case, measured exactly as in
-the runner (``perf_counter_ns`` around ``act``, warm-up excluded), one cell at a time, plus the DDPG
-training throughput.  Prints a table and writes ``perf.csv`` (component, case, metric, value)."""
+the runner (``perf_counter_ns`` around ``act``, warm-up excluded), one cell at a time, plus the
+training throughput of every controller class that offers a ``benchmark_training(seconds) -> dict``
+hook (DDPG: gradient updates/s).  Prints a table and writes ``perf.csv`` (component, case, metric,
+value)."""
 from __future__ import annotations
 
 import sys
@@ -10,10 +12,12 @@ from typing import Any, Callable
 
 import pandas as pd
 
+import plants
+
 from .experiment import Cell, _single_thread, build_controller
 from .io import atomic_write_text
 from .metrics import compute_metrics
-from .profiles import CASE_NAMES, controllers_for_case, get_profile
+from .profiles import case_names, controller_entry, controllers_for_case, get_profile
 from .runner import run_closed_loop
 
 __all__ = ["run_perf", "PERF_COLUMNS"]
@@ -23,16 +27,18 @@ PERF_COLUMNS = ["component", "case", "metric", "value"]
 
 def run_perf(out: str | Path | None = None, cases: list[str] | None = None, controllers: list[str] | None = None,
              ddpg_seconds: float = 3.0, echo: Callable[[str], Any] = print) -> pd.DataFrame:
-    """Time every (controller, case) pair once (quick DDPG budget: the network, hence the action
-    time, is the same in every profile) and the DDPG update throughput."""
+    """Time every (controller, case) pair once (quick budget: the network of a learner, hence its
+    action time, is the same in every profile) and each controller class's training throughput."""
     _single_thread()
     profile = get_profile("quick")
     rows: list[tuple[str, str, str, float]] = []
-    for case in cases or CASE_NAMES:
-        for ctrl in controllers_for_case(case):
-            if controllers and ctrl not in controllers:
+    timed: list[str] = []
+    for case in cases or case_names():
+        for ctrl in controllers or controllers_for_case(case):
+            if not controller_entry(ctrl).applies_to(plants.make_case(case)):
                 continue
             case_obj, c = build_controller(Cell(case, ctrl, 0), profile)
+            timed.append(ctrl)
             t0 = time.perf_counter()
             c.prepare(progress=False)
             prep = time.perf_counter() - t0
@@ -41,17 +47,19 @@ def run_perf(out: str | Path | None = None, cases: list[str] | None = None, cont
                 rows.append((ctrl, case, k, m[k]))
             rows.append((ctrl, case, "prepare_s", prep))
             echo(f"{ctrl:>16s} {case:>13s}  act median {m['act_us_median']:9.1f} µs  p95 {m['act_us_p95']:9.1f} µs")
-    if not controllers or any(c.startswith("ddpg") for c in controllers):
-        try:
-            from controllers.ddpg.perf import benchmark_updates
-        except ImportError as exc:  # pragma: no cover - reported, not hidden
-            echo(f"ddpg perf unavailable: {exc}")
-        else:
-            res = benchmark_updates(seconds=ddpg_seconds)
-            for k, v in res.items():
-                if isinstance(v, (int, float)):
-                    rows.append(("ddpg_training", "-", k, float(v)))
-                    echo(f"{'ddpg_training':>16s} {'-':>13s}  {k} = {v:.1f}")
+    classes = {}
+    for ctrl in dict.fromkeys(timed):
+        cls = controller_entry(ctrl).cls()
+        classes.setdefault(cls, ctrl)
+    for cls, ctrl in classes.items():
+        hook = getattr(cls, "benchmark_training", None)
+        if not callable(hook):
+            continue
+        component = f"{cls.name}_training"
+        for k, v in hook(seconds=ddpg_seconds).items():
+            if isinstance(v, (int, float)):
+                rows.append((component, "-", k, float(v)))
+                echo(f"{component:>16s} {'-':>13s}  {k} = {v:.1f}")
     df = pd.DataFrame(rows, columns=PERF_COLUMNS)
     if out is not None:
         out = Path(out)

@@ -1,66 +1,70 @@
-"""Benchmark profiles: which cells run and with which budgets (one place for these choices)."""
+"""Benchmark profiles: which cells run and with which budgets (one place for these choices).
+
+Case and controller names are read from their registries (:mod:`plants.registry`,
+:mod:`controllers.registry`); nothing here types one."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Profile", "PROFILES", "get_profile", "CASE_NAMES", "CONTROLLER_NAMES", "controller_entry",
+__all__ = ["Profile", "PROFILES", "get_profile", "case_names", "controller_names", "controller_entry",
            "controllers_for_case"]
 
-CASE_NAMES = ("siso", "mimo", "hvac", "plant_change")
 
-#: bench-level controller names -> (registry name, extra config).  ``ddpg_pretrained`` is the
-#: paper-case-4 variant pretrained offline on siso that keeps learning online (SPEC §2).
-_ENTRIES: dict[str, tuple[str, dict[str, Any]]] = {
-    "pid": ("pid", {}),
-    "lmpc": ("lmpc", {}),
-    "nmpc": ("nmpc", {}),
-    "ddpg": ("ddpg", {}),
-    "ddpg_pretrained": ("ddpg", {"variant": "pretrained"}),
-}
-CONTROLLER_NAMES = tuple(_ENTRIES)
-#: controllers whose result does not depend on a seed (besides the case's disturbance seed)
-DETERMINISTIC = ("pid", "lmpc", "nmpc")
+def case_names() -> tuple[str, ...]:
+    import plants
+    return plants.case_names()
 
 
-def controller_entry(name: str) -> tuple[str, dict[str, Any]]:
-    if name not in _ENTRIES:
-        raise ValueError(f"unknown controller {name!r}; allowed: {list(CONTROLLER_NAMES)}")
-    reg, extra = _ENTRIES[name]
-    return reg, dict(extra)
+def controller_names() -> tuple[str, ...]:
+    from controllers.registry import controller_names as names
+    return names()
+
+
+def controller_entry(name: str) -> Any:
+    """The registry entry of a bench controller name or ``module:Class`` (``ValueError`` if unknown)."""
+    from controllers.registry import resolve
+    return resolve(name)
 
 
 def controllers_for_case(case: str) -> tuple[str, ...]:
-    """``ddpg_pretrained`` only makes sense on plant_change."""
-    return tuple(c for c in CONTROLLER_NAMES if c != "ddpg_pretrained" or case == "plant_change")
+    """The registered controllers that run on ``case`` (a variant pretrained on another case runs
+    only where the case names one)."""
+    import plants
+    from controllers.registry import REGISTRY
+    c = plants.make_case(case)
+    return tuple(n for n, e in REGISTRY.items() if e.applies_to(c))
 
 
 @dataclass(frozen=True)
 class Profile:
-    """``seeds``: seeds 0 … seeds−1 per cell; ``ddpg_profile``: the DDPG budget (see
-    controllers.ddpg); ``config``: per bench-controller config overrides."""
+    """``seeds``: seeds 0 … seeds−1 per cell; ``config``: per bench-controller config overrides.
+
+    Every controller whose configuration has a ``profile`` field gets this profile's name there
+    (the DDPG budgets of :mod:`controllers.ddpg.config` are named like the bench profiles), and one
+    with a ``seed`` field gets the cell's seed."""
 
     name: str
     seeds: int
-    ddpg_profile: str
     description: str
     config: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def controller_config(self, controller: str, seed: int) -> dict[str, Any]:
-        reg, extra = controller_entry(controller)
-        cfg = {**extra, **self.config.get(controller, {})}
-        if reg == "ddpg":
-            cfg.setdefault("profile", self.ddpg_profile)
+        fields = controller_entry(controller).config_fields()
+        cfg = dict(self.config.get(controller, {}))
+        if "profile" in fields:
+            cfg.setdefault("profile", self.name)
+        if "seed" in fields:
             cfg["seed"] = seed
         return cfg
 
 
 PROFILES = {
-    "quick": Profile("quick", seeds=1, ddpg_profile="quick",
+    "quick": Profile("quick", seeds=1,
                      description="CI smoke run: 1 seed, DDPG trained for seconds (does not learn well)"),
-    "standard": Profile("standard", seeds=3, ddpg_profile="standard",
+    "standard": Profile("standard", seeds=3,
                         description="the benchmark: 3 seeds, DDPG trained 60 000 (siso), 150 000 (mimo, minibatch 256, actions along the plant's singular directions), 250 000 (hvac) steps (≈ 45 min in all on 2 cores)"),
-    "paper": Profile("paper", seeds=3, ddpg_profile="paper",
+    "paper": Profile("paper", seeds=3,
                      description="Table 1 of the paper exactly (50 000 warm-up steps; hours on a CPU)"),
 }
 
@@ -69,3 +73,24 @@ def get_profile(name: str) -> Profile:
     if name not in PROFILES:
         raise ValueError(f"unknown profile {name!r}; allowed: {sorted(PROFILES)}")
     return PROFILES[name]
+
+
+def ordered(names: Any, registered: tuple[str, ...]) -> list[str]:
+    """``names`` (e.g. the controllers present in a metrics table) in registry order, names that
+    are not registered (a user's controller whose module is gone) after them, sorted."""
+    present = set(names)
+    return [n for n in registered if n in present] + sorted(present - set(registered))
+
+
+def is_deterministic(controller: str) -> bool:
+    """The registry's ``deterministic`` for a bench name; False for a name that is not registered."""
+    from controllers.registry import REGISTRY
+    e = REGISTRY.get(controller)
+    return bool(e is not None and e.deterministic)
+
+
+def label_color(controller: str) -> tuple[str, str | None]:
+    """Legend label and colour of a bench name (the name and no colour if it is not registered)."""
+    from controllers.registry import REGISTRY
+    e = REGISTRY.get(controller)
+    return (e.display_label, e.display_color) if e is not None else (controller, None)

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .experiment import load_records
+from .experiment import load_records, register_known
 from .io import atomic_write_text, read_json
-from .profiles import CASE_NAMES, CONTROLLER_NAMES
+from .profiles import case_names, controller_names, is_deterministic, ordered
 from .stats import summarise
 
 __all__ = ["write_summary", "summary_tables", "fmt", "stat_table"]
@@ -33,6 +33,11 @@ COST_METRICS = [
 ]
 #: what the paper reported (case 4), for the plant-change table
 PAPER_CASE4 = {"t_learn": 2700.0, "t_recover": 1500.0}
+
+
+def _has_events(case: str) -> bool:
+    from plants import make_case
+    return bool(make_case(case).events)
 
 
 def fmt(x: float, decimals: int = 3) -> str:
@@ -73,25 +78,24 @@ def stat_table(df: pd.DataFrame, case: str, metrics: list[tuple[str, str, int]],
         cells = []
         for metric, _, dec in cols:
             vals = cs[cs.metric == metric].value.to_numpy()
-            cells.append(_cell_text(summarise(vals), dec, ctrl.startswith("ddpg")) if vals.size else "—")
+            cells.append(_cell_text(summarise(vals), dec, not is_deterministic(ctrl)) if vals.size else "—")
         n = cs.seed.nunique()
         rows.append(f"| {ctrl} (n={n}) | " + " | ".join(cells) + " |")
     return head + "\n".join(rows) + "\n"
 
 
 def summary_tables(df: pd.DataFrame) -> dict[str, str]:
-    controllers = [c for c in CONTROLLER_NAMES if c in set(df.controller)]
+    """One table per case (registry order), the adaptation table of every case with plant-change
+    events (``<case>_adaptation``) and the compute-cost table."""
+    controllers = ordered(df.controller, controller_names())
+    cases = ordered(df.case, case_names())
     out = {}
-    for case in CASE_NAMES:
-        if case in set(df.case):
-            out[case] = stat_table(df, case, CASE_METRICS, controllers)
-    if "plant_change" in set(df.case):
-        out["plant_change_adaptation"] = stat_table(df, "plant_change", PLANT_CHANGE_METRICS, controllers)
-    cost_rows = []
-    for case in CASE_NAMES:
-        if case in set(df.case):
-            cost_rows.append(f"**{case}**\n\n" + stat_table(df, case, COST_METRICS, controllers))
-    out["cost"] = "\n".join(cost_rows)
+    for case in cases:
+        out[case] = stat_table(df, case, CASE_METRICS, controllers)
+    for case in cases:
+        if _has_events(case):
+            out[f"{case}_adaptation"] = stat_table(df, case, PLANT_CHANGE_METRICS, controllers)
+    out["cost"] = "\n".join(f"**{case}**\n\n" + stat_table(df, case, COST_METRICS, controllers) for case in cases)
     return out
 
 
@@ -99,6 +103,7 @@ def write_summary(run_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
     df = pd.read_csv(run_dir / "metrics.csv")
     cfg = read_json(run_dir / "config.json")
+    register_known(cfg)
     tables = summary_tables(df)
     lines = [f"# Benchmark summary — profile `{cfg.get('profile')}`", "",
              f"{cfg.get('profile_description', '')} Code version `{cfg.get('code_version', 'unknown')}`.", "",
@@ -107,19 +112,22 @@ def write_summary(run_dir: str | Path) -> Path:
              "last 20 %; `offset/ε` ≤ 1 means every setpoint is held within the tracking band. "
              "`—` means not applicable or never reached.", ""]
     from plants import make_case
-    for case in CASE_NAMES:
-        if case in tables:
+    cases = ordered(df.case, case_names())
+    for case in cases:
+        c = make_case(case)
+        lines += [f"## {case}", "", f"{c.description}; ε = {c.eps.tolist()}.", "", tables[case]]
+        fig = Path("figures") / f"{case}_response.png"
+        if (run_dir / fig).exists():
+            lines += [f"![{case}]({fig.as_posix()})", ""]
+    for case in cases:
+        if f"{case}_adaptation" in tables:
             c = make_case(case)
-            lines += [f"## {case}", "", f"{c.description}; ε = {c.eps.tolist()}.", "", tables[case]]
-            fig = Path("figures") / f"{case}_response.png"
-            if (run_dir / fig).exists():
-                lines += [f"![{case}]({fig.as_posix()})", ""]
-    if "plant_change_adaptation" in tables:
-        lines += ["## Plant change (paper case 4)", "",
-                  f"`t_learn`: first time the output stays within ε for K = 50 steps (s, from t = 0); "
-                  f"`t_recover`: the same after the gain doubles at t = 3000 s, counted from the change. "
-                  f"The paper reported ≈ {PAPER_CASE4['t_learn']:.0f} s and ≈ {PAPER_CASE4['t_recover']:.0f} s.",
-                  "", tables["plant_change_adaptation"]]
+            change = ", ".join(f"gain × {e.gain_factor:g} at t = {e.t * c.dt:g} {c.plant.time_unit}" for e in c.events)
+            lines += [f"## Plant change: {case}", "",
+                      f"`t_learn`: first time the output stays within ε for K = 50 steps (from t = 0); "
+                      f"`t_recover`: the same after the change ({change}), counted from the change. "
+                      f"The paper's case 4 reported ≈ {PAPER_CASE4['t_learn']:.0f} s and "
+                      f"≈ {PAPER_CASE4['t_recover']:.0f} s.", "", tables[f"{case}_adaptation"]]
     lines += ["## Compute cost", "", "Action time is measured the same way for every controller "
               "(`perf_counter_ns` around `act`, first 5 calls excluded) during the run, with other cells "
               "running in parallel; `python -m bench perf` measures it alone.", "", tables["cost"]]
@@ -133,10 +141,11 @@ def write_summary(run_dir: str | Path) -> Path:
 
 
 def _training_notes(run_dir: Path) -> list[str]:
-    recs = [r for r in load_records(run_dir) if r["cell"]["controller"].startswith("ddpg")]
+    recs = [r for r in load_records(run_dir) if (r.get("prepare") or {}).get("learning_curve") is not None
+            and not is_deterministic(r["cell"]["controller"])]
     if not recs:
         return []
-    out = ["## DDPG training", "", "| cell | train steps | train s | episodes | final return (mean of last 10) |",
+    out = ["## Training of the learning controllers", "", "| cell | train steps | train s | episodes | final return (mean of last 10) |",
            "|---|---|---|---|---|"]
     for r in recs:
         p: dict[str, Any] = r.get("prepare", {})
@@ -147,31 +156,3 @@ def _training_notes(run_dir: Path) -> list[str]:
         out.append(f"| {c['case']}/{c['controller']}/seed{c['seed']} | {p.get('train_steps', '—')} | "
                    f"{fmt(float(p['train_s']), 1) if 'train_s' in p else '—'} | {len(curve) or '—'} | {last} |")
     return out + [""]
-
-
-def headline_table(df: pd.DataFrame) -> str:
-    """One compact table for the README: per case and controller, mean IAE norm, offset/ε and
-    median action time (plant_change: t_recover)."""
-    controllers = [c for c in CONTROLLER_NAMES if c in set(df.controller)]
-    cases = [c for c in CASE_NAMES if c in set(df.case)]
-    head = "| controller | " + " | ".join(f"{c} IAE norm · offset/ε" for c in cases) + \
-        " | plant_change t_recover [s] | act µs (mimo) |\n"
-    head += "|---|" + "---|" * (len(cases) + 2) + "\n"
-    rows = []
-    for ctrl in controllers:
-        cells = []
-        for case in cases:
-            s = df[(df.case == case) & (df.controller == ctrl)]
-            if s.empty:
-                cells.append("—")
-                continue
-            iae_n = s[s.metric == "iae_norm"].value.mean()
-            off = s[s.metric == "offset_over_eps"].value.mean()
-            cells.append(f"{fmt(iae_n, 2)} · {'0.00' if abs(off) < 0.005 else fmt(off, 2)}")
-        pc = df[(df.case == "plant_change") & (df.controller == ctrl) & (df.metric == "t_recover")].value
-        n_rec = int(np.isfinite(pc.to_numpy(dtype=float)).sum())
-        rec = f"{fmt(float(np.nanmean(pc)), 0)} ({n_rec}/{len(pc)})" if len(pc) and n_rec else (
-            f"never (0/{len(pc)})" if len(pc) else "—")
-        act = df[(df.case == "mimo") & (df.controller == ctrl) & (df.metric == "act_us_median")].value
-        rows.append(f"| {ctrl} | " + " | ".join(cells) + f" | {rec} | {fmt(float(act.median()), 1) if len(act) else '—'} |")
-    return head + "\n".join(rows) + "\n"

@@ -112,7 +112,8 @@ def _measure(plant: Any, x: np.ndarray, y_sp: np.ndarray, d: np.ndarray, t: int,
 
 def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | None = None,
                     measurement_noise: float = 0.0) -> Trajectory:
-    """Run ``controller`` on ``case``'s evaluation scenario.
+    """Run ``controller`` on ``case``'s evaluation scenario (``prepare()`` first if the controller
+    has not been prepared, then ``reset()``).
 
     ``measurement_noise`` (std, output units, off by default; SPEC §1.1 optional noise) is drawn
     from ``numpy.random.default_rng(seed)``."""
@@ -131,6 +132,8 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
     observe = getattr(controller, "observe", None)
 
     x = np.array(case.x0, dtype=float)
+    if hasattr(controller, "prepare"):
+        controller.prepare()   # idempotent: designs/trains only if that has not happened yet
     if hasattr(controller, "reset"):
         controller.reset()
     clock = time.perf_counter_ns

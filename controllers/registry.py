@@ -19,7 +19,8 @@ from typing import Any, Mapping
 
 from .base import Controller
 
-__all__ = ["ControllerEntry", "REGISTRY", "register_controller", "resolve", "controller_names", "entry"]
+__all__ = ["ControllerEntry", "REGISTRY", "register_controller", "resolve", "controller_names", "entry", "PAPER_AGENT",
+           "PAPER_AGENT_PRETRAINED"]
 
 #: colours for controllers that declare none (figures), in order of registration
 _PALETTE = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray", "gold", "navy", "teal")
@@ -137,6 +138,8 @@ def _import_class(target: str) -> type[Controller]:
 register_controller("pid", "controllers.pid:PIDController")
 register_controller("lmpc", "controllers.mpc:LinearMPC")
 register_controller("nmpc", "controllers.mpc:NonlinearMPC")
-register_controller("ddpg", "controllers.ddpg:DDPGController")
-register_controller("ddpg_pretrained", "controllers.ddpg:DDPGController", options={"variant": "pretrained"},
-                    color="tab:orange", needs_pretrain_case=True)
+#: the paper's agent and its case-4 variant pretrained offline (the paper reproduction report's rows)
+PAPER_AGENT = register_controller("ddpg", "controllers.ddpg:DDPGController").name
+PAPER_AGENT_PRETRAINED = register_controller("ddpg_pretrained", "controllers.ddpg:DDPGController",
+                                             options={"variant": "pretrained"}, color="tab:orange",
+                                             needs_pretrain_case=True).name

@@ -62,6 +62,8 @@ class Case:
       events      plant changes during the run
       reward      the paper's reward for this case: ``"linear"`` (eq. 17) or ``"polar"`` (eq. 18)
       episode_steps, hold_steps   training episode length and the §8.1 early-end rule
+      paper           ``(title, claim)``: the paper's section/figures for this case and what it reports
+                      (the reproduction report's rows); None for cases the paper does not have
       pretrain_case   a case on the same nominal plant whose training episodes an online learner
                       may be pretrained on before the run (plant_change: ``siso``); None: none
     """
@@ -79,6 +81,7 @@ class Case:
     hold_steps: int = 5
     description: str = ""
     pretrain_case: str | None = None
+    paper: tuple[str, str] | None = None
     _sample_setpoint: Callable[[np.random.Generator], np.ndarray] | None = field(default=None, compare=False)
     _sample_x0: Callable[[np.random.Generator, np.ndarray], np.ndarray] | None = field(default=None, compare=False)
 
@@ -194,6 +197,8 @@ def _make_siso(seed: int) -> Case:
         segments=segments_from([[2.0], [6.0], [4.0], [8.0]], 100), d=np.zeros((401, 0)), seed=seed,
         reward="linear", _sample_setpoint=_siso_setpoint, _sample_x0=_siso_x0,
         description="paper machine, moisture setpoint 2 → 6 → 4 → 8 %, 100 s each",
+        paper=("Case 1, paper machine (Figs. 6–8)", "Learned with reward eq. 17; the learned policy tracks "
+               "setpoint changes (output and input responses shown, no numbers given)."),
     )
 
 
@@ -206,6 +211,8 @@ def _make_mimo(seed: int) -> Case:
         _sample_setpoint=lambda rng: mimo_feasible_setpoint(plant, rng),
         _sample_x0=lambda rng, sp: mimo_feasible_setpoint(plant, rng),
         description="distillation column, [y_D, x_B] setpoint [1, 1] → [3, 2.5] → [2, 2], 200 min each",
+        paper=("Case 2, distillation column (Fig. 10)", "Learned with reward eq. 17; tracks both compositions "
+               "(responses shown, no numbers given)."),
     )
 
 
@@ -225,6 +232,8 @@ def _make_hvac(seed: int) -> Case:
         segments=segments_from([[30.0], [35.0], [32.0]], 200), d=d, seed=seed,
         reward="polar", _sample_setpoint=_hvac_setpoint, _sample_x0=sample_x0,
         description="heating coil, T_ao setpoint 30 → 35 → 32 °C, 200 s each, random-walk disturbances",
+        paper=("Case 3, heating coil (Figs. 11–12)", "Eq. 17 gave an offset and did not learn; with the discrete "
+               "polar reward eq. 18 the response is smooth and offset-free."),
     )
 
 
@@ -238,6 +247,8 @@ def _make_plant_change(seed: int) -> Case:
         # is designed on the evaluation setpoint (DDPG's online variant never uses this sampler)
         _sample_setpoint=_siso_setpoint, _sample_x0=_siso_x0,
         description="paper machine, setpoint 2 % for 6000 s; gain doubles (0.05 → 0.10) at t = 3000 s",
+        paper=("Case 4, plant change (Figs. 13–14)", "Online learning at setpoint 2: learned by ≈ 2700 s; "
+               "after the gain doubled, re-learned ≈ 1500 s after the change."),
     )
 
 

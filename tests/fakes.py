@@ -35,3 +35,9 @@ class FakePI(Controller):
         g = {"paper_machine": (4.0, 2.0), "distillation": (0.5, 0.05), "heating_coil": (5.0, 2.0)}[self.plant.name]
         self.i = self.i + g[1] * e
         return self.i + g[0] * e + (200.0 if self.plant.name == "heating_coil" else 0.0)
+
+
+class FakeFixedPI(FakePI):
+    """The same law, declared deterministic (stands in for the classical controllers)."""
+
+    deterministic = True

@@ -4,6 +4,7 @@ These use a small fixed-gain controller (tests/fakes.py) in place of the real on
 the bench's mechanics in seconds; the real controllers are run end to end in test_end_to_end.py."""
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -22,8 +23,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture
 def fake_registry(monkeypatch):
-    for k in list(controllers.REGISTRY):
-        monkeypatch.setitem(controllers.REGISTRY, k, "fakes:FakePI")
+    for k, e in list(controllers.REGISTRY.items()):
+        fake = "fakes:FakeFixedPI" if e.deterministic else "fakes:FakePI"
+        monkeypatch.setitem(controllers.REGISTRY, k, dataclasses.replace(e, target=fake))
 
 
 @pytest.fixture
