@@ -4,12 +4,15 @@ Exit status: 0 success, 1 a check failed (or cells failed), 2 bad usage (one-lin
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from .profiles import PROFILES, case_names, controller_names
+from .runfolder import RunFolderError
 
 __all__ = ["main"]
 
@@ -85,6 +88,8 @@ def cmd_run(a: argparse.Namespace) -> int:
         raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
     if a.seeds is not None and a.seeds < 1:
         raise UsageError(f"--seeds must be ≥ 1, got {a.seeds}")
+    if a.out is not None and not a.out.strip():
+        raise UsageError("--out must name a folder, got an empty string")
     out = a.out or os.path.join("results", a.profile)
     _resolve_controllers(a.controller)
     try:
@@ -112,22 +117,46 @@ def _resolve_controllers(names: list[str] | None) -> None:
             raise UsageError(str(exc)) from None
 
 
+def _refresh_metrics(run_dir: Path) -> None:
+    """Rebuild metrics.csv from cells/ (the source of truth), unless a run is writing the folder."""
+    from .experiment import collect_metrics
+    from .runfolder import locked
+    try:
+        with locked(run_dir):
+            collect_metrics(run_dir)
+    except RunFolderError:
+        pass  # a run holds the folder: use what metrics.csv holds now
+    except OSError as exc:
+        if not (run_dir / "metrics.csv").is_file():  # e.g. a read-only folder without metrics
+            raise UsageError(f"cannot rebuild {run_dir / 'metrics.csv'}: {exc}") from None
+    if not (run_dir / "metrics.csv").is_file():
+        raise UsageError(f"{run_dir} has no finished cells yet")
+
+
 def _report(run_dir: Path) -> None:
     from .figures import write_figures
     from .report import write_summary
+    _refresh_metrics(run_dir)
     write_figures(run_dir)
     write_summary(run_dir)
 
 
 def cmd_report(a: argparse.Namespace) -> int:
+    from .experiment import missing_cells
     run_dir = _run_folder(a.run_dir)
     _report(run_dir)
-    print(f"wrote {run_dir / 'summary.md'} and {run_dir / 'figures'}/")
+    missing, _ = missing_cells(run_dir)
+    note = f"; {len(missing)} planned cells not finished (see summary.md)" if missing else ""
+    print(f"wrote {run_dir / 'summary.md'} and {run_dir / 'figures'}/{note}")
     return 0
 
 
 def cmd_perf(a: argparse.Namespace) -> int:
     from .perf import run_perf
+    if not (math.isfinite(a.ddpg_seconds) and 0.0 < a.ddpg_seconds <= 3600.0):
+        raise UsageError(f"--ddpg-seconds must be a number of seconds in (0, 3600], got {a.ddpg_seconds}")
+    if not a.out.strip():
+        raise UsageError("--out must name a folder, got an empty string")
     try:
         Path(a.out).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -137,49 +166,85 @@ def cmd_perf(a: argparse.Namespace) -> int:
     return 0
 
 
+def _read_baseline(path: Path) -> "Any":
+    """The baseline table, validated: the five columns, at least one row, integer seeds and
+    numeric values (NaN allowed: a metric that is undefined, e.g. a t_recover never reached)."""
+    import pandas as pd
+    try:
+        base = pd.read_csv(path)
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise UsageError(f"cannot read baseline {path}: {exc}") from None
+    missing = {"case", "controller", "seed", "metric", "value"} - set(base.columns)
+    if missing:
+        raise UsageError(f"baseline {path} lacks columns {sorted(missing)}")
+    if base.empty:
+        raise UsageError(f"baseline {path} holds no metrics (header only)")
+    for col, kind in (("seed", "an integer"), ("value", "a number")):
+        num = pd.to_numeric(base[col], errors="coerce")
+        bad = num.isna() & ~base[col].astype(str).str.strip().str.lower().isin(["nan"] if col == "value" else [])
+        if col == "seed":
+            bad |= num.notna() & (num != num.round())
+        if bad.any():
+            i = int(bad.idxmax())
+            raise UsageError(f"baseline {path} line {i + 2}: {col} {base[col].iloc[i]!r} is not {kind}")
+        base[col] = num.astype(int) if col == "seed" else num.astype(float)
+    return base
+
+
 def cmd_check(a: argparse.Namespace) -> int:
+    import shutil
+
     import pandas as pd
     from .check import DEFAULT_BASELINE, compare
     baseline = Path(a.baseline) if a.baseline else DEFAULT_BASELINE
     if not baseline.is_file():
         raise UsageError(f"baseline {baseline} not found")
-    if a.run_dir is None:
-        from .experiment import run_benchmark
-        run_dir = Path(tempfile.mkdtemp(prefix="bench-check-"))
-        res = run_benchmark("quick", run_dir, jobs=a.jobs, progress=False)
-        if res["failed"]:
-            print(f"check: cells failed: {', '.join(res['failed'])}", file=sys.stderr)
+    if a.jobs is not None and a.jobs < 1:
+        raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
+    base = _read_baseline(baseline)
+    scratch = None
+    try:
+        if a.run_dir is None:
+            from .experiment import run_benchmark
+            run_dir = scratch = Path(tempfile.mkdtemp(prefix="bench-check-"))
+            res = run_benchmark("quick", run_dir, jobs=a.jobs, progress=False)
+            if res["failed"]:
+                print(f"check: cells failed: {', '.join(res['failed'])}", file=sys.stderr)
+                return 1
+        else:
+            run_dir = _run_folder(a.run_dir)
+            _refresh_metrics(run_dir)
+        try:
+            run = pd.read_csv(run_dir / "metrics.csv")
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"cannot read metrics: {exc}") from None
+        from .experiment import register_external, run_config
+        try:
+            register_external(run_config(run_dir).get("external_controllers", {}))
+            failures = compare(run, base)
+        except ValueError as exc:
+            raise UsageError(f"cannot check {run_dir}: {exc}") from None
+        n = len(base)
+        shown = "a quick-profile run" if scratch is not None else str(run_dir)
+        if failures:
+            print(f"check FAILED: {len(failures)} of {n} baseline metrics of {shown} outside tolerance:")
+            for f in failures:
+                print(f"  {f}")
             return 1
-    else:
-        run_dir = _run_folder(a.run_dir)
-    try:
-        base = pd.read_csv(baseline)
-        run = pd.read_csv(run_dir / "metrics.csv")
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"cannot read metrics: {exc}") from None
-    missing = {"case", "controller", "seed", "metric", "value"} - set(base.columns)
-    if missing:
-        raise UsageError(f"baseline {baseline} lacks columns {sorted(missing)}")
-    from .experiment import register_external, run_config
-    try:
-        register_external(run_config(run_dir).get("external_controllers", {}))
-        failures = compare(run, base)
-    except ValueError as exc:
-        raise UsageError(f"cannot check {run_dir}: {exc}") from None
-    n = len(base)
-    if failures:
-        print(f"check FAILED: {len(failures)} of {n} baseline metrics of {run_dir} outside tolerance:")
-        for f in failures:
-            print(f"  {f}")
-        return 1
-    print(f"check passed: {run_dir} matches {baseline} ({n} metrics; wall times not checked)")
-    return 0
+        print(f"check passed: {shown} matches {baseline} ({n} metrics; wall times not checked)")
+        return 0
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
 
 
 def cmd_paper(a: argparse.Namespace) -> int:
     from .paper import write_paper_report
     run_dir = _run_folder(a.run_dir)
     paper_run = _run_folder(a.paper_run) if a.paper_run else None
+    for folder in (run_dir, paper_run):
+        if folder is not None:
+            _refresh_metrics(folder)
     path = write_paper_report(run_dir, Path(a.out), paper_run=paper_run)
     print(f"wrote {path}")
     return 0

@@ -1,16 +1,8 @@
 """Running the benchmark: cells (case, controller, seed), in parallel, resumable.
 
-A run folder (SPEC §6)::
-
-    RUN/
-      config.json           profile, cells, versions
-      cells/<id>.json       one finished cell: metrics and the controller's prepare() record
-      trajectories/<id>.npz closed-loop trajectory of the evaluation scenario
-      metrics.csv           tidy table: case, controller, seed, metric, value
-      summary.md, figures/  made by bench.report
-
-A cell is finished when its ``cells/<id>.json`` exists; it is written last and atomically, so a
-run interrupted at any point resumes by skipping finished cells.
+The run folder's layout and what makes a cell finished are in :mod:`bench.runfolder`: a run
+resumes by skipping the cells whose record and trajectory check out, reruns the others (printing
+why), and holds the folder's lock so that no second process writes into it.
 """
 from __future__ import annotations
 
@@ -29,16 +21,14 @@ import numpy as np
 import pandas as pd
 
 from .io import atomic_write_json, atomic_write_text, read_json, to_jsonable
+from .runfolder import (RunFolderError, clean_temporaries, locked, record_path, scan_cells, set_aside, sha256_file,
+                        trajectory_path)
 from .profiles import Profile, case_names, controller_entry, controllers_for_case, get_profile
 
 __all__ = ["Cell", "plan_cells", "run_cell", "run_benchmark", "collect_metrics", "RunFolderError",
            "METRIC_COLUMNS"]
 
 METRIC_COLUMNS = ["case", "controller", "seed", "metric", "value"]
-
-
-class RunFolderError(ValueError):
-    """The folder is not a run folder, or one made with another profile."""
 
 
 @dataclass(frozen=True)
@@ -142,12 +132,15 @@ def run_cell(cell: Cell, profile_name: str, out: str) -> dict[str, Any]:
     for k, v in prep.items():  # numeric design/training figures become metrics too
         if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
             metrics[k] = float(v)
-    tdir = Path(out) / "trajectories"
-    tdir.mkdir(parents=True, exist_ok=True)
-    traj.save(str(tdir / f"{cell.id}.npz"))
+    tpath = trajectory_path(Path(out), cell.id)
+    traj.save(str(tpath))
     record = {"cell": cell.__dict__, "metrics": metrics, "prepare": prep, "describe": _describe(ctrl),
-              "wall_s": time.perf_counter() - t0}
-    atomic_write_json(Path(out) / "cells" / f"{cell.id}.json", record)
+              "wall_s": time.perf_counter() - t0,
+              "trajectory": {"file": tpath.relative_to(out).as_posix(), "sha256": sha256_file(tpath)}}
+    atomic_write_json(record_path(Path(out), cell.id), record)   # last: the cell is finished now
+    err = Path(out) / "errors" / f"{cell.id}.txt"
+    if err.exists():
+        err.unlink()
     return record
 
 
@@ -187,8 +180,29 @@ def _worker(cell: Cell, profile_name: str, out: str,
 
 
 def finished_cells(out: str | Path) -> set[str]:
-    d = Path(out) / "cells"
-    return {p.stem for p in d.glob("*.json")} if d.is_dir() else set()
+    """The cells whose record and trajectory check out (:func:`bench.runfolder.cell_status`)."""
+    return {cid for cid, st in scan_cells(out).items() if st.finished}
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool initializer: a worker ends when the bench process does, even after a kill -9 of it
+    (Linux: the kernel's parent-death signal; elsewhere a watchdog thread polling the parent)."""
+    import ctypes
+    import signal
+    import threading
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
 
 
 def _check_folder(out: Path, profile: Profile) -> None:
@@ -218,11 +232,18 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     _check_folder(out, profile)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write_probe"
+        probe = out / f".write_probe.{os.getpid()}"
         probe.write_text("ok")
         probe.unlink()
     except OSError as exc:
         raise RunFolderError(f"--out {out} is not writable: {exc}") from exc
+    with locked(out):
+        return _run_locked(profile, cells, out, jobs, progress)
+
+
+def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None, progress: bool) -> dict[str, Any]:
+    clean_temporaries(out)
+    (out / "cells").mkdir(exist_ok=True)
     cfg_path = out / "config.json"
     cfg = read_json(cfg_path) if cfg_path.exists() else {"profile": profile.name, "cells": []}
     known = {tuple(c) for c in cfg.get("cells", [])}
@@ -233,8 +254,12 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
                versions=_versions(), code_version=_code_version())
     atomic_write_json(cfg_path, cfg)
 
-    done = finished_cells(out)
-    todo = [c for c in cells if c.id not in done]
+    status = scan_cells(out, [c.id for c in cells])
+    for cid, st in status.items():
+        if not st.finished and st.reason is not None:
+            set_aside(out, cid)
+            print(f"{cid}: {st.reason}; moved to {out / 'invalid'}/ and rerun", file=sys.stderr)
+    todo = [c for c in cells if not status[c.id].finished]
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
     t0 = time.perf_counter()
     failed: list[tuple[str, str]] = []
@@ -246,16 +271,16 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
         if jobs == 1:
             for cell in todo:
                 _, _, err = _worker(cell, profile.name, str(out), external)
-                _tick(bar, cell, err, failed)
+                _tick(bar, cell, err, failed, out)
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
                 pending = {pool.submit(_worker, c, profile.name, str(out), external) for c in todo}
                 try:
                     while pending:
                         finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                         for fut in finished:
                             cell, _, err = fut.result()
-                            _tick(bar, cell, err, failed)
+                            _tick(bar, cell, err, failed, out)
                 except BaseException:
                     for fut in pending:
                         fut.cancel()
@@ -264,8 +289,6 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
         if bar is not None:
             bar.close()
         collect_metrics(out)
-    for cid, err in failed:
-        atomic_write_text(out / "errors" / f"{cid}.txt", err)
     return {"ran": len(todo) - len(failed), "skipped": len(cells) - len(todo), "failed": [c for c, _ in failed],
             "wall_s": time.perf_counter() - t0}
 
@@ -277,9 +300,10 @@ def _progress(total: int, initial: int, enabled: bool) -> Any:
     return tqdm(total=total, initial=initial, desc="cells", unit="cell", file=sys.stderr, dynamic_ncols=True)
 
 
-def _tick(bar: Any, cell: Cell, err: str | None, failed: list) -> None:
+def _tick(bar: Any, cell: Cell, err: str | None, failed: list, out: Path) -> None:
     if err is not None:
         failed.append((cell.id, err))
+        atomic_write_text(out / "errors" / f"{cell.id}.txt", err)   # at once: a later kill keeps it
         print(f"\n{cell.id} failed:\n{err}", file=sys.stderr)
     if bar is not None:
         bar.set_postfix_str(cell.id)
@@ -314,13 +338,15 @@ def _versions() -> dict[str, str]:
 
 
 def collect_metrics(out: str | Path) -> pd.DataFrame:
-    """Gather every finished cell into the tidy ``metrics.csv`` (written atomically)."""
+    """Gather every finished cell into the tidy ``metrics.csv`` (written atomically); it can be
+    rebuilt from ``cells/`` at any time (``report`` does)."""
     out = Path(out)
     rows = []
-    for p in sorted((out / "cells").glob("*.json")):
-        rec = read_json(p)
-        c = rec["cell"]
-        for metric, value in sorted(rec["metrics"].items()):
+    for cid, st in scan_cells(out).items():
+        if not st.finished:
+            continue
+        c = st.record["cell"]
+        for metric, value in sorted(st.record["metrics"].items()):
             rows.append((c["case"], c["controller"], int(c["seed"]), metric, float(value)))
     df = pd.DataFrame(rows, columns=METRIC_COLUMNS)
     atomic_write_text(out / "metrics.csv", df.to_csv(index=False, float_format="%.10g"))
@@ -328,7 +354,17 @@ def collect_metrics(out: str | Path) -> pd.DataFrame:
 
 
 def load_records(out: str | Path) -> list[dict[str, Any]]:
-    return [read_json(p) for p in sorted((Path(out) / "cells").glob("*.json"))]
+    """The records of the finished cells (in cell-id order)."""
+    return [st.record for st in scan_cells(out).values() if st.finished]
+
+
+def missing_cells(out: str | Path) -> tuple[list[str], dict[str, str]]:
+    """Planned cells (config.json) without a finished record, and why each known-bad one is not."""
+    cfg = run_config(out)
+    planned = [Cell(c, k, int(s)).id for c, k, s in cfg.get("cells", [])]
+    status = scan_cells(out, planned)
+    missing = [cid for cid in planned if not status[cid].finished]
+    return missing, {cid: status[cid].reason for cid in missing if status[cid].reason}
 
 
 def register_known(cfg: dict[str, Any]) -> None:

@@ -27,13 +27,15 @@ ZOOM_BEFORE, ZOOM_AFTER = 100, 1600
 
 
 def _save(fig: Any, out: Path) -> Path:
-    """Lay out and write a PNG atomically (temporary file, then rename); returns ``out``."""
-    import os
+    """Lay out and write a PNG atomically (a temporary file unique to this process, then rename);
+    returns ``out``."""
+    from .io import atomic_open
     fig.tight_layout()
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, out)
+    try:
+        with atomic_open(out, "wb") as fh:
+            fig.savefig(fh, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return out
 
 

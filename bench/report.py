@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .experiment import load_records, register_known
+from .experiment import load_records, missing_cells, register_known
 from .io import atomic_write_text, read_json
 from .profiles import case_names, controller_names, is_deterministic, ordered
 from .stats import summarise
@@ -131,9 +131,16 @@ def write_summary(run_dir: str | Path) -> Path:
     lines += ["## Compute cost", "", "Action time is measured the same way for every controller "
               "(`perf_counter_ns` around `act`, first 5 calls excluded) during the run, with other cells "
               "running in parallel; `python -m bench perf` measures it alone.", "", tables["cost"]]
-    errs = sorted((run_dir / "errors").glob("*.txt")) if (run_dir / "errors").is_dir() else []
-    if errs:
-        lines += ["## Failed cells", ""] + [f"- `{p.stem}` (see errors/{p.name})" for p in errs] + [""]
+    missing, reasons = missing_cells(run_dir)
+    errs = {p.stem for p in (run_dir / "errors").glob("*.txt")} if (run_dir / "errors").is_dir() else set()
+    failed = [cid for cid in missing if cid in errs]
+    if failed:
+        lines += ["## Failed cells", ""] + [f"- `{cid}` (see errors/{cid}.txt)" for cid in failed] + [""]
+    unfinished = [cid for cid in missing if cid not in errs]
+    if unfinished:
+        lines += ["## Unfinished cells", "", f"{len(unfinished)} of the run's planned cells have no finished "
+                  "record (an interrupted run; rerun the same command to resume):", ""]
+        lines += [f"- `{cid}`" + (f": {reasons[cid]}" if cid in reasons else "") for cid in unfinished] + [""]
     lines += _training_notes(run_dir)
     path = run_dir / "summary.md"
     atomic_write_text(path, "\n".join(lines) + "\n")

@@ -79,14 +79,14 @@ class Trajectory:
         return out
 
     def save(self, path: str) -> None:
-        """Write as ``.npz`` atomically (temporary file, then rename)."""
+        """Write as ``.npz`` atomically (a temporary file unique to this process, then rename)."""
         import json
-        import os
-        tmp = f"{path}.tmp.npz"
+
+        from .io import atomic_open
         meta = json.dumps({"case": self.case, "controller": self.controller, "seed": self.seed, "dt": self.dt,
                            "stats": self.stats})
-        np.savez_compressed(tmp, meta=np.array(meta), **self.arrays())
-        os.replace(tmp, path)
+        with atomic_open(path, "wb") as fh:
+            np.savez_compressed(fh, meta=np.array(meta), **self.arrays())
 
     @classmethod
     def load(cls, path: str) -> "Trajectory":

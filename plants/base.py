@@ -167,9 +167,12 @@ class Plant:
         A wrong shape or a NaN/inf raises ``ValueError``; an out-of-bounds action is clipped to
         the bounds and reported through ``clipped``, never silently."""
         try:
-            a = np.asarray(u, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"action for {self.name!r} must be numeric, got {u!r}") from exc
+            raw = np.asarray(u)
+        except (TypeError, ValueError) as exc:  # e.g. a ragged sequence
+            raise ValueError(f"action for {self.name!r} must be real numbers, got {u!r}") from exc
+        if raw.dtype.kind not in "iuf":  # strings, complex, bool, objects (None, …) are not actions
+            raise ValueError(f"action for {self.name!r} must be real numbers, got {u!r} (dtype {raw.dtype})")
+        a = raw.astype(float)
         if a.ndim == 0 and self.nu == 1:
             a = a.reshape(1)
         if a.shape != (self.nu,):

@@ -87,7 +87,7 @@ class ProcessControlEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         case = self.case
-        self._t, self._in_band = 0, 0
+        self._t, self._in_band, self._ended = 0, 0, False
         if self.mode == "eval":
             self._x = np.array(case.x0, dtype=float)
             self._sp = case.setpoints
@@ -104,6 +104,10 @@ class ProcessControlEnv(gym.Env):
         return self._obs(), self._info()
 
     def step(self, action):
+        if not hasattr(self, "_plant"):
+            raise ValueError("step() before reset(): call env.reset() first")
+        if self._t >= self._horizon or self._ended:
+            raise ValueError(f"step() after the episode ended (t = {self._t}): call env.reset() first")
         u_raw, u, clipped = self._plant.check_action(action)
         t = self._t
         y = self._plant.output(self._x)
@@ -118,6 +122,7 @@ class ProcessControlEnv(gym.Env):
         self._in_band = self._in_band + 1 if within_band(y_next, y_sp, self.eps) else 0
         terminated = self.mode == "train" and self._in_band >= self.hold_steps
         truncated = not terminated and self._t >= self._horizon
+        self._ended = terminated or truncated
         info = self._info()
         info.update(u_raw=u_raw, u_applied=u, clipped=clipped)
         if self._t >= self._horizon:
