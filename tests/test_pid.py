@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import control
 import numpy as np
 import pytest
 
@@ -14,18 +15,20 @@ from bench.metrics import compute_metrics
 from bench.runner import run_closed_loop
 from controllers import make_controller
 from controllers.base import Measurement
-from controllers.pid import PIDConfig, PIDController, tune_pid
-from controllers.pid_law import LoopGains, PIDLoop
-from controllers.pid_tuning import choose_pairing, loop_analysis, rga, simc_gains, simc_model, tuning_episodes
+from controllers.pid import LoopGains, PIDConfig, PIDController, PIDLoop, tune_pid
+from controllers.pid import controller as pid_controller
+from controllers.pid.tuning import (OMEGA_DT, choose_pairing, loop_analysis, loop_transfer_function, plant_frequency_response,
+                                    rga, simc_gains, simc_model, tuning_episodes)
 
 CASES = ["siso", "mimo", "hvac", "plant_change"]
 
 
 @pytest.fixture(scope="module", params=CASES)
 def run(request):
-    """Tune once per case (automatically, on reset: no prepare() call) and run the evaluation."""
+    """Tune once per case (prepare) and run the evaluation."""
     case = plants.make_case(request.param)
     ctrl = make_controller("pid", case)
+    ctrl.prepare()
     traj = run_closed_loop(case, ctrl)
     return case, ctrl, traj, compute_metrics(traj)
 
@@ -218,6 +221,99 @@ def test_unknown_or_bad_config_raises():
     with pytest.raises(ValueError, match="tuning_episodes"):
         make_controller("pid", "siso", tuning_episodes=0)
     assert PIDController.config_class is PIDConfig and PIDController.name == "pid"
+
+
+def test_prepare_is_idempotent_and_reset_never_tunes(monkeypatch):
+    calls = []
+    real = pid_controller.tune_pid
+    monkeypatch.setattr(pid_controller, "tune_pid", lambda case, config: calls.append(1) or real(case, config))
+    ctrl = make_controller("pid", "siso", tune=False)
+    first = ctrl.prepare()
+    tuned = ctrl.tuned
+    assert ctrl.prepare() is first and ctrl.tuned is tuned and len(calls) == 1
+    ctrl.reset()
+    ctrl.act(_measurement(ctrl.case))
+    ctrl.reset()
+    assert len(calls) == 1 and ctrl.prepare() is first
+
+
+def test_reset_or_act_before_prepare_raise_a_clear_error(monkeypatch):
+    monkeypatch.setattr(pid_controller, "tune_pid", lambda *a: pytest.fail("tuned outside prepare()"))
+    ctrl = make_controller("pid", "siso")
+    with pytest.raises(RuntimeError, match=r"prepare\(\) must run before reset\(\)/act\(\)"):
+        ctrl.reset()
+    with pytest.raises(RuntimeError, match=r"prepare\(\) must run before"):
+        ctrl.act(_measurement(ctrl.case))
+    desc = ctrl.describe()  # before prepare: the configuration only
+    assert desc["config"]["tuning_seed"] == 12345 and "gains" not in desc
+
+
+def test_class_attributes():
+    assert (PIDController.name, PIDController.deterministic, PIDController.learns_online, PIDController.color) == \
+        ("pid", True, False, "tab:blue")
+    assert PIDController.label is None
+
+
+# --- python-control against direct evaluation ---------------------------------------------------
+
+def _design(name):
+    """A SIMC-only (untuned) design: prepared controller and its design linearisation."""
+    ctrl = make_controller("pid", name, tune=False)
+    ctrl.prepare()
+    op = ctrl.tuned.operating_point
+    plant = ctrl.plant
+    lm = plant.linearize(np.asarray(op["x"]), np.asarray(op["u"]), np.asarray(op["d"]) if plant.nd else None)
+    return ctrl, lm
+
+
+@pytest.mark.parametrize("name", ["siso", "mimo", "hvac"])
+def test_frequency_response_and_ms_match_direct_evaluation(name):
+    """python-control's G(e^{jω·dt}) equals C(zI − A)⁻¹B evaluated point by point, and the Ms of
+    loop_analysis equals max_ω σ̄((I + G C)⁻¹) from that direct evaluation and from python-control's
+    own closed-loop algebra (S = feedback(I, G·K) as an LTI object, singular_values_response)."""
+    ctrl, lm = _design(name)
+    loops, pairing = ctrl._law.loops, ctrl.tuned.pairing
+    ny, nu, nx = lm.C.shape[0], lm.B.shape[1], lm.A.shape[0]
+    z = np.exp(1j * OMEGA_DT)
+    direct = np.array([lm.C @ np.linalg.solve(zk * np.eye(nx) - lm.A, lm.B) for zk in z])
+    G = plant_frequency_response(lm)
+    assert G.shape == (len(z), ny, nu)
+    np.testing.assert_allclose(G, direct, rtol=1e-12, atol=0.0)
+
+    ms_direct = 0.0
+    for k, zk in enumerate(z):
+        Ck = np.zeros((nu, ny), dtype=complex)
+        for j, (loop, p) in enumerate(zip(loops, pairing)):
+            Ck[j, p] = loop.kp + loop.bi / (zk - 1.0) + loop.bd * (zk - 1.0) / (zk - loop.ad)
+        ms_direct = max(ms_direct, np.linalg.svd(np.linalg.inv(np.eye(ny) + direct[k] @ Ck), compute_uv=False)[0])
+    _, ms = loop_analysis([lm], loops, pairing)
+    assert ms == pytest.approx(ms_direct, rel=1e-12)
+
+    # the decentralised K as an LTI object: diagonal C_j(z), then input j reads output pairing[j]
+    perm = np.zeros((nu, ny))
+    perm[np.arange(nu), list(pairing)] = 1.0
+    K = control.append(*[control.ss(loop_transfer_function(loop)) for loop in loops]) * perm
+    S = control.feedback(control.ss([], [], [], np.eye(ny), lm.dt), lm.to_lti() * K)
+    sv = control.singular_values_response(S, OMEGA_DT / lm.dt)
+    assert float(np.max(sv.magnitude)) == pytest.approx(ms, rel=1e-9)
+
+
+def test_loop_margins_are_recorded_and_match_the_loop_transfer_function(run):
+    case, ctrl, traj, m = run
+    margins = ctrl.describe()["design"]["loop_margins"]
+    json.dumps(margins)
+    assert len(margins) == case.plant.nu
+    op = ctrl.tuned.operating_point
+    lm = case.plant.linearize(np.asarray(op["x"]), np.asarray(op["u"]), np.asarray(op["d"]) if case.plant.nd else None)
+    for j, (mg, loop, p) in enumerate(zip(margins, ctrl._law.loops, ctrl.tuned.pairing)):
+        G = lambda zk: (lm.C[p] @ np.linalg.solve(zk * np.eye(lm.A.shape[0]) - lm.A, lm.B[:, j]))  # noqa: E731
+        L = lambda zk: G(zk) * loop.linear_feedback(np.asarray(zk))  # noqa: E731
+        assert mg["phase_margin_deg"] > 30.0 and mg["gain_margin"] > 2.0  # Ms <= 1.7: GM >= Ms/(Ms − 1) ≈ 2.4
+        z_gc = np.exp(1j * mg["w_gain_crossover"] * lm.dt)
+        assert abs(L(z_gc)) == pytest.approx(1.0, rel=1e-6)
+        assert 180.0 + math.degrees(np.angle(L(z_gc))) == pytest.approx(mg["phase_margin_deg"], abs=1e-6)
+        z_pc = np.exp(1j * mg["w_phase_crossover"] * lm.dt)
+        assert 1.0 / abs(L(z_pc)) == pytest.approx(mg["gain_margin"], rel=1e-9)
 
 
 def test_prepare_is_json_serialisable_and_untuned_simc_works():

@@ -21,7 +21,7 @@ the unsaturated law is the linear feedback ``u = −C(z)·y`` (plus setpoint ter
 
 :class:`DecentralisedPID` is a set of such loops, one per input, each closing the output it is
 paired with.  The same classes run inside :meth:`controllers.pid.PIDController.act` and inside the
-tuning simulations of :mod:`controllers.pid_tuning`, so there is exactly one copy of the law.
+tuning simulations of :mod:`controllers.pid.tuning`, so there is exactly one copy of the law.
 """
 from __future__ import annotations
 
@@ -123,7 +123,8 @@ class PIDLoop:
         return u
 
     def linear_feedback(self, z: np.ndarray) -> np.ndarray:
-        """``C(z)`` of the unsaturated loop (module docstring) at complex points ``z``."""
+        """``C(z)`` of the unsaturated loop (module docstring) at complex points ``z``
+        (``z = e^{jω·h}``, ω in rad per plant time unit)."""
         return self.kp + self.bi / (z - 1.0) + self.bd * (z - 1.0) / (z - self.ad)
 
 

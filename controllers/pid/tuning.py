@@ -5,6 +5,11 @@ sampler ``sample_training_episode`` and ``episode_steps`` — never the evaluati
 (``segments``, ``setpoints``, ``d``, ``x0``, ``events``).  :func:`tune_pid` is the one entry point;
 the pieces (RGA pairing, SIMC model reduction and rules, loop analysis, tuning simulation) are
 public so that they can be checked one by one.
+
+python-control builds the plant's LTI object (:meth:`plants.linear.LinearModel.to_lti`), its
+frequency response on :data:`OMEGA_DT` (once per linear model, before the search) and the
+stability margins of each tuned loop; the per-evaluation closed-loop analysis stays in numpy
+(see :func:`loop_analysis`).
 """
 from __future__ import annotations
 
@@ -14,21 +19,25 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Sequence
 
+import control
 import numpy as np
 import scipy.optimize
 import scipy.signal
 
-from .pid_law import DecentralisedPID, LoopGains, PIDLoop, StaticModel
+from plants.linear import static_gains, steady_state_for_output
+
+from .config import PIDConfig
+from .law import DecentralisedPID, LoopGains, PIDLoop, StaticModel
 
 if TYPE_CHECKING:  # pragma: no cover
-    from plants.base import LinearModel, Plant
+    from plants.base import Plant
     from plants.cases import TrainingEpisode
-
-    from .pid import PIDConfig
+    from plants.linear import LinearModel
 
 __all__ = [
-    "SIMCModel", "TunedGains", "rga", "choose_pairing", "operating_point", "static_model", "simc_model",
-    "simc_gains", "loop_analysis", "tuning_episodes", "simulate_episodes", "build_law", "tune_pid",
+    "OMEGA_DT", "SIMCModel", "TunedGains", "rga", "choose_pairing", "static_model", "simc_model", "simc_gains",
+    "plant_frequency_response", "loop_analysis", "loop_transfer_function", "loop_margins", "tuning_episodes",
+    "simulate_episodes", "build_law", "tune_pid",
 ]
 
 #: frequency grid of the sensitivity peak, ω·dt in rad/sample, from far below the slowest plant
@@ -65,48 +74,9 @@ def choose_pairing(G0: np.ndarray) -> tuple[int, ...]:
     return best[1]
 
 
-def static_gains(lm: "LinearModel") -> tuple[np.ndarray, np.ndarray]:
-    """``G0 = C(I − A)⁻¹B`` and ``Gd0 = C(I − A)⁻¹Bd`` of a linear model."""
-    eye = np.eye(lm.A.shape[0])
-    G0 = lm.C @ np.linalg.solve(eye - lm.A, lm.B)
-    Gd0 = lm.C @ np.linalg.solve(eye - lm.A, lm.Bd) if lm.Bd.size else np.zeros((lm.C.shape[0], 0))
-    return G0, Gd0
-
-
-def operating_point(plant: "Plant", y_target: np.ndarray, d: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Steady state ``(x, u)`` whose output is ``y_target`` at constant disturbance ``d``.
-
-    One input: bracketing root search on ``[u_min, u_max]`` (the nearer bound if the target is
-    out of reach).  Several inputs: Newton's method on the steady-state gain (exact in one step for
-    the linear plants; the input is not clipped, so the point may lie outside the bounds)."""
-    y_target = np.asarray(y_target, dtype=float).reshape(plant.ny)
-    dd = None if d is None else np.asarray(d, dtype=float)
-    if plant.nu == 1 and plant.ny == 1:
-        lo, hi = float(plant.u_min[0]), float(plant.u_max[0])
-
-        def gap(u: float) -> float:
-            return float(plant.output(plant.steady_state(np.array([u]), dd))[0] - y_target[0])
-
-        g_lo, g_hi = gap(lo), gap(hi)
-        if g_lo * g_hi > 0.0:
-            u = lo if abs(g_lo) < abs(g_hi) else hi
-        else:
-            u = float(scipy.optimize.brentq(gap, lo, hi, xtol=1e-10))
-        u_op = np.array([u])
-        return plant.steady_state(u_op, dd), u_op
-    u_op = 0.5 * (np.asarray(plant.u_min, dtype=float) + np.asarray(plant.u_max, dtype=float))
-    for _ in range(20):
-        x = plant.steady_state(u_op, dd)
-        r = y_target - plant.output(x)
-        if np.max(np.abs(r)) < 1e-10:
-            break
-        G0, _ = static_gains(plant.linearize(x, u_op, dd))
-        u_op = u_op + np.linalg.solve(G0, r)
-    return plant.steady_state(u_op, dd), u_op
-
-
 def static_model(plant: "Plant", lm: "LinearModel") -> StaticModel:
-    """The steady-state map used for the bumpless start, from the design linearisation."""
+    """The steady-state map used for the bumpless start, from the design linearisation
+    (gains from :func:`plants.linear.static_gains`)."""
     G0, Gd0 = static_gains(lm)
     return StaticModel(u_op=lm.u_op.copy(), y_op=plant.output(lm.x_op), d_op=lm.d_op.copy(), G0=G0, Gd0=Gd0)
 
@@ -150,6 +120,7 @@ def simc_model(lm: "LinearModel", out: int, inp: int, second_order: bool) -> SIM
        ``second_order``, to second order (PID).
     """
     dt = lm.dt
+    # scipy directly: python-control's ss→tf conversion is this same call without slycot (another with it)
     num, den = scipy.signal.ss2tf(lm.A, lm.B[:, [inp]], lm.C[[out]], np.zeros((1, 1)))
     num = np.trim_zeros(np.real_if_close(num[0]), "f")
     den = np.asarray(den, dtype=float)
@@ -212,7 +183,7 @@ def simc_model(lm: "LinearModel", out: int, inp: int, second_order: bool) -> SIM
 
 def simc_gains(model: SIMCModel, tau_c: float) -> LoopGains:
     """SIMC rules (Skogestad 2003, Table 1): ``Kc = τ1/(k(τc + θ))``, ``Ti = min(τ1, 4(τc + θ))``,
-    ``Td = τ2`` in the series form, converted to the parallel form of :mod:`pid_law`
+    ``Td = τ2`` in the series form, converted to the parallel form of :mod:`controllers.pid.law`
     (``f = 1 + Td/Ti``: ``K = Kc·f``, ``Ti' = Ti·f``, ``Td' = Td/f``)."""
     kc = model.tau1 / (model.k * (tau_c + model.theta))
     ti = min(model.tau1, 4.0 * (tau_c + model.theta))
@@ -223,18 +194,19 @@ def simc_gains(model: SIMCModel, tau_c: float) -> LoopGains:
 
 # --- linear analysis -----------------------------------------------------------------------
 
-def _frequency_response(lm: "LinearModel") -> np.ndarray:
-    """``G(e^{jω·dt})`` on :data:`OMEGA_DT`, shape ``(n_ω, ny, nu)``."""
-    z = np.exp(1j * OMEGA_DT)
-    nx = lm.A.shape[0]
-    M = z[:, None, None] * np.eye(nx)[None] - lm.A[None]
-    return lm.C[None] @ np.linalg.solve(M, np.broadcast_to(lm.B, (len(z),) + lm.B.shape))
+def plant_frequency_response(lm: "LinearModel") -> np.ndarray:
+    """``G(e^{jω·dt}) = C(e^{jω·dt}I − A)⁻¹B`` on :data:`OMEGA_DT` (ω = OMEGA_DT/dt in rad per plant
+    time unit), shape ``(n_ω, ny, nu)``: python-control's frequency response of ``lm.to_lti()``."""
+    resp = control.frequency_response(lm.to_lti(), OMEGA_DT / lm.dt, squeeze=False)
+    return np.ascontiguousarray(np.moveaxis(resp.complex, 2, 0))
 
 
 def loop_analysis(models: Sequence["LinearModel"], loops: Sequence[PIDLoop], pairing: Sequence[int],
                   responses: Sequence[np.ndarray] | None = None) -> tuple[float, float]:
     """Spectral radius of the unsaturated closed loop (< 1: stable) and the sensitivity peak
-    ``Ms = max_ω σ̄((I + G·C)⁻¹)`` (``|1/(1 + L)|`` for one loop), worst case over ``models``.
+    ``Ms = max_ω σ̄((I + G·C)⁻¹)`` on :data:`OMEGA_DT` (``|1/(1 + L)|`` for one loop), worst case
+    over ``models``; ``responses[i]`` is :func:`plant_frequency_response` of ``models[i]``
+    (computed here if not given; :func:`tune_pid` computes them once per model).
 
     Closed-loop state: plant ``x`` and, per loop, the integrator, the derivative state and the
     previous measurement of :class:`PIDLoop` (setpoint zero, no saturation)."""
@@ -244,6 +216,8 @@ def loop_analysis(models: Sequence["LinearModel"], loops: Sequence[PIDLoop], pai
     for idx, lm in enumerate(models):
         nx, ny = lm.A.shape[0], lm.C.shape[0]
         n = nx + 3 * nu
+        # hand-built on PIDLoop's own states: control.feedback(G, K).poles() gives ρ to 1e-15 but adds
+        # ~1 ms per evaluation (×3–5 the whole analysis), and K needs append() (MIMO tf→ss needs slycot)
         M = np.zeros((n, n))
         M[:nx, :nx] = lm.A
         for j, (loop, p) in enumerate(zip(loops, pairing)):
@@ -263,7 +237,9 @@ def loop_analysis(models: Sequence["LinearModel"], loops: Sequence[PIDLoop], pai
             M[di] = dprime
             M[yi, :nx] = c
         rho = max(rho, float(np.max(np.abs(np.linalg.eigvals(M)))))
-        G = responses[idx] if responses is not None else _frequency_response(lm)
+        G = responses[idx] if responses is not None else plant_frequency_response(lm)
+        # numpy on the precomputed G: what control.singular_values_response of an FRD S computes (same Ms
+        # bit for bit, measured), without ~1–1.5 ms of FRD algebra per evaluation
         Cm = np.zeros((len(z), nu, ny), dtype=complex)
         for j, (loop, p) in enumerate(zip(loops, pairing)):
             Cm[:, j, p] = loop.linear_feedback(z)
@@ -272,9 +248,39 @@ def loop_analysis(models: Sequence["LinearModel"], loops: Sequence[PIDLoop], pai
     return rho, ms
 
 
+def loop_transfer_function(loop: PIDLoop) -> Any:
+    """``C(z)`` of the unsaturated loop (:meth:`PIDLoop.linear_feedback`) as a python-control
+    ``TransferFunction`` with the loop's sample time (a PI has no derivative term)."""
+    z = control.tf([1.0, 0.0], [1.0], loop.dt)
+    c = loop.kp + loop.bi / (z - 1.0)
+    return c + loop.bd * (z - 1.0) / (z - loop.ad) if loop.bd else c
+
+
+def loop_margins(lm: "LinearModel", loops: Sequence[PIDLoop], pairing: Sequence[int]) -> list[dict[str, float]]:
+    """Classical margins of each loop alone (the other loops open) on the linear model ``lm``:
+    ``control.stability_margins`` of ``L_j(z) = G_{pairing[j], j}(z)·C_j(z)``.
+
+    ``gain_margin`` (factor), ``phase_margin_deg`` [°], ``w_phase_crossover`` and
+    ``w_gain_crossover`` [rad per plant time unit]; ``inf``/``nan`` when there is no crossover.
+    Frequencies below ``OMEGA_DT[0]/dt`` are not searched (the integrator's pole at z = 1)."""
+    sys = lm.to_lti()
+    out = []
+    for j, (loop, p) in enumerate(zip(loops, pairing)):
+        L = sys[p, j] * loop_transfer_function(loop)
+        gm, pm, _, wpc, wgc, _ = control.stability_margins(L, epsw=OMEGA_DT[0] / lm.dt)
+        # python-control's discrete search stops short of z = −1 (ω = π/dt), where the phase of a
+        # PI on a lag plant reaches −180°: that crossover is added here
+        l_nyquist = complex(np.squeeze(L(-1.0)))
+        if l_nyquist.real < 0.0 and abs(math.log(abs(l_nyquist))) < abs(math.log(gm)):
+            gm, wpc = 1.0 / abs(l_nyquist), math.pi / lm.dt
+        out.append({"gain_margin": float(gm), "phase_margin_deg": float(pm),
+                    "w_phase_crossover": float(wpc), "w_gain_crossover": float(wgc)})
+    return out
+
+
 # --- tuning scenario and simulation ----------------------------------------------------------
 
-def tuning_episodes(case: Any, config: "PIDConfig") -> list["TrainingEpisode"]:
+def tuning_episodes(case: Any, config: PIDConfig) -> list["TrainingEpisode"]:
     """The tuning scenario: ``config.tuning_episodes`` draws of ``case.sample_training_episode``
     from ``numpy.random.default_rng(config.tuning_seed)`` (random setpoint, random initial state
     and, for the heating coil, a fresh disturbance walk), each ``config.tuning_steps`` long
@@ -316,7 +322,7 @@ def simulate_episodes(plant: "Plant", episodes: Sequence["TrainingEpisode"], law
 
 
 def build_law(gains: Sequence[LoopGains], pairing: Sequence[int], plant: "Plant", static: StaticModel,
-              config: "PIDConfig") -> DecentralisedPID:
+              config: PIDConfig) -> DecentralisedPID:
     """The decentralised law for given gains (input ``j`` bounded to its own bounds)."""
     loops = [PIDLoop(g, plant.dt, plant.u_min[j], plant.u_max[j], filter_n=config.filter_n,
                      setpoint_weight=config.setpoint_weight, tracking_ratio=config.tracking_ratio)
@@ -346,17 +352,20 @@ class TunedGains:
     method: str
     scenario: dict[str, Any] = field(default_factory=dict)
     names: dict[str, list[str]] = field(default_factory=dict)
+    #: per loop, :func:`loop_margins` of the tuned gains on the design linearisation
+    margins: tuple[dict[str, float], ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-serialisable record (what ``prepare`` returns and the run configuration keeps)."""
         ins, outs = self.names.get("inputs", []), self.names.get("outputs", [])
 
-        def loops_dict(loops: Sequence[LoopGains]) -> list[dict[str, Any]]:
+        def per_loop(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             return [{"input": ins[j] if j < len(ins) else j, "output": outs[p] if p < len(outs) else p,
-                     **g.as_dict()} for j, (g, p) in enumerate(zip(loops, self.pairing))]
+                     **row} for j, (row, p) in enumerate(zip(rows, self.pairing))]
 
         return {
-            "loops": loops_dict(self.loops), "simc_start": loops_dict(self.simc),
+            "loops": per_loop([g.as_dict() for g in self.loops]),
+            "simc_start": per_loop([g.as_dict() for g in self.simc]), "loop_margins": per_loop(self.margins),
             "simc_models": [m.as_dict() for m in self.simc_models], "detune": self.detune,
             "pairing": list(self.pairing), "rga": [list(r) for r in self.rga],
             "operating_point": self.operating_point, "ms": self.ms, "closed_loop_spectral_radius": self.rho,
@@ -376,14 +385,12 @@ def _gains_from(z: np.ndarray, start: Sequence[LoopGains], derivative: bool) -> 
     return out
 
 
-def tune_pid(case: Any, config: "PIDConfig | None" = None) -> TunedGains:
+def tune_pid(case: Any, config: PIDConfig | None = None) -> TunedGains:
     """Design and tune the ``pid`` controller for ``case`` (procedure: :mod:`controllers.pid`).
 
     Deterministic: the same case (nominal plant and training sampler) and configuration give
     identical gains.  Reads only ``case.plant``, ``case.eps``, ``case.episode_steps`` and
     ``case.sample_training_episode``."""
-    from .pid import PIDConfig
-
     config = PIDConfig() if config is None else config
     t_start = time.perf_counter()
     plant = case.plant
@@ -395,7 +402,7 @@ def tune_pid(case: Any, config: "PIDConfig | None" = None) -> TunedGains:
 
     # 1. design operating point and linearisation: median tuning setpoint, nominal disturbances
     y_design = np.median(setpoints, axis=0)
-    x_op, u_op = operating_point(plant, y_design, plant.d_nominal if plant.nd else None)
+    x_op, u_op = steady_state_for_output(plant, y_design, plant.d_nominal if plant.nd else None)
     lm = plant.linearize(x_op, u_op, plant.d_nominal if plant.nd else None)
     static = static_model(plant, lm)
 
@@ -404,11 +411,11 @@ def tune_pid(case: Any, config: "PIDConfig | None" = None) -> TunedGains:
     models = [lm]
     for ep in episodes:
         d_mean = ep.d.mean(axis=0) if plant.nd else None
-        xe, ue = operating_point(plant, ep.setpoint, d_mean)
+        xe, ue = steady_state_for_output(plant, ep.setpoint, d_mean)
         lme = plant.linearize(xe, ue, d_mean)
         if not any(np.allclose(lme.A, m.A) and np.allclose(lme.B, m.B) and np.allclose(lme.C, m.C) for m in models):
             models.append(lme)
-    responses = [_frequency_response(m) for m in models]
+    responses = [plant_frequency_response(m) for m in models]  # once per model: the search reuses them
 
     # 2. pairing by RGA of the steady-state gain
     lam = rga(static.G0)
@@ -506,7 +513,8 @@ def tune_pid(case: Any, config: "PIDConfig | None" = None) -> TunedGains:
         if res.fun < cost_start:
             z_best, cost_final = np.asarray(res.x, dtype=float), float(res.fun)
     loops = _gains_from(z_best, start, derivative)
-    rho, ms, _ = analyse(loops)
+    rho, ms, law = analyse(loops)
+    margins = loop_margins(lm, law.loops, pairing)
 
     method = ("SIMC (Skogestad 2003) on the nominal linear model, tau_c = {:.3g}·theta (the least >= "
               "tau_c_factor with Ms <= {:g}), then Nelder-Mead on log-gains minimising IAE/step + {:g}·TV/TV_min over {} "
@@ -521,9 +529,9 @@ def tune_pid(case: Any, config: "PIDConfig | None" = None) -> TunedGains:
     }
     return TunedGains(
         loops=tuple(loops), pairing=tuple(pairing), simc=tuple(start), simc_models=tuple(simc_models),
-        detune=detune, rga=tuple(tuple(float(v) for v in row) for row in lam), operating_point={"x": x_op.tolist(), "u": u_op.tolist(),
-                                                 "d": lm.d_op.tolist(), "y": static.y_op.tolist()},
+        detune=detune, rga=tuple(tuple(float(v) for v in row) for row in lam),
+        operating_point={"x": x_op.tolist(), "u": u_op.tolist(), "d": lm.d_op.tolist(), "y": static.y_op.tolist()},
         ms=ms, rho=rho, cost_start=float(cost_start), cost_final=float(cost_final), n_evals=n_evals,
         tuning_s=time.perf_counter() - t_start, method=method, scenario=scenario,
-        names={"inputs": list(plant.input_names), "outputs": list(plant.output_names)},
+        names={"inputs": list(plant.input_names), "outputs": list(plant.output_names)}, margins=tuple(margins),
     )
