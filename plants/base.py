@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Mapping, Sequence
 
@@ -78,7 +79,12 @@ class Plant:
                 f"allowed: {sorted(merged)}"
             )
         for k, v in self.params.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
+            try:
+                ok = not isinstance(v, bool) and isinstance(v, (int, float, np.floating, np.integer)) \
+                    and math.isfinite(float(v))
+            except OverflowError:  # an int beyond the float range
+                ok = False
+            if not ok:
                 raise ValueError(f"plant {self.name!r} option {k}={v!r} must be a finite number")
             merged[k] = float(v)
         object.__setattr__(self, "params", dict(merged))
