@@ -38,7 +38,8 @@ def _pick(cases: list[Any], key: Any) -> str:
 
 
 def _classical() -> list[str]:
-    return [n for n, e in REGISTRY.items() if e.deterministic and e.target.startswith("controllers.")]
+    """The registered controllers declared deterministic (the classical designs)."""
+    return [n for n, e in REGISTRY.items() if e.deterministic]
 
 
 def _val(df: pd.DataFrame, case: str, ctrl: str, metric: str, how: str = "mean") -> float:
@@ -80,7 +81,7 @@ def _claims_table(df: pd.DataFrame) -> str:
     for case in _paper_cases():
         title, claim = case.paper
         best = min(((c, _val(df, case.name, c, "iae_norm")) for c in _classical()),
-                   key=lambda t: (math.isnan(t[1]), t[1]))
+                   key=lambda t: (math.isnan(t[1]), t[1]), default=("—", float("nan")))
         rows.append(f"| {title} | {claim} | {_verdict(df, case)} | {best[0]} {fmt(best[1], 3)} | "
                     f"{fmt(_val(df, case.name, PAPER_AGENT, 'iae_norm'), 3)} |")
     return "\n".join(rows) + "\n"

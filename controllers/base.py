@@ -8,7 +8,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["Measurement", "Controller", "check_measurement"]
+__all__ = ["Measurement", "Controller", "check_measurement", "MEASUREMENT_LIMIT"]
 
 
 class Measurement(NamedTuple):
@@ -29,21 +29,35 @@ class Measurement(NamedTuple):
     x: np.ndarray
 
 
+#: largest magnitude a measured value may have: far outside every plant's range, and small enough
+#: that no controller's arithmetic overflows on it (at ≈ 1e307 PID and the QP returned NaN)
+MEASUREMENT_LIMIT = 1e9
+
+
 def check_measurement(m: Measurement, ny: int) -> None:
-    """Raise ``ValueError`` for a NaN/inf or wrongly shaped measurement or setpoint (validated at
-    the boundary).  Fast path ≈ 0.6 µs (plain-float checks), so every controller can afford it."""
+    """Raise ``ValueError`` for a NaN/inf, a value beyond ±``MEASUREMENT_LIMIT`` or a wrongly
+    shaped measurement or setpoint (validated at the boundary).  Fast path ≈ 0.6 µs (plain-float
+    checks), so every controller can afford it."""
     try:
         y, sp = m.y.tolist(), m.y_sp.tolist()
         ok = (len(y) == ny and len(sp) == ny and np.ndim(m.y) == 1 and np.ndim(m.y_sp) == 1
-              and all(map(math.isfinite, y + sp + m.d.tolist() + m.x.tolist())))
-    except (AttributeError, TypeError):
+              and sum(map(abs, y + sp + m.d.tolist() + m.x.tolist())) <= MEASUREMENT_LIMIT)  # NaN: False
+    except (AttributeError, TypeError, ValueError):
         ok = False
     if ok:
         return
     for name in ("y", "y_sp", "d", "x"):
-        v = np.asarray(getattr(m, name), dtype=float)
+        try:
+            v = np.asarray(getattr(m, name), dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"measurement {name}={getattr(m, name)!r} at t={m.t} is not numeric") from None
         if not np.all(np.isfinite(v)):
             raise ValueError(f"measurement {name}={v.tolist()} at t={m.t} contains NaN/inf")
+        if v.size and np.max(np.abs(v)) > MEASUREMENT_LIMIT:
+            raise ValueError(f"measurement {name}={v.tolist()} at t={m.t} is beyond ±{MEASUREMENT_LIMIT:g}, "
+                             "outside any plant's range")
+    if all(isinstance(v, np.ndarray) for v in (m.y, m.y_sp)) and m.y.shape == m.y_sp.shape == (ny,):
+        return  # every value within the limit, only their sum is not
     raise ValueError(f"measurement y and y_sp must be numpy arrays of shape ({ny},), got "
                      f"{type(m.y).__name__} {np.shape(m.y)}, {type(m.y_sp).__name__} {np.shape(m.y_sp)}")
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..base import Controller, Measurement, check_measurement
+from ..base import MEASUREMENT_LIMIT, Controller, Measurement, check_measurement
 from .config import PIDConfig
 from .law import DecentralisedPID, StaticModel
 from .tuning import TunedGains, build_law, static_model, tune_pid
@@ -88,14 +88,14 @@ class PIDController(Controller):
             if y.shape != self._shape or r.shape != self._shape:
                 check_measurement(m, self._ny)
             ys, rs = y.tolist(), r.tolist()
-            s = sum(ys) + sum(rs) + sum(m.x.tolist())
+            s = sum(map(abs, ys + rs + m.x.tolist()))   # NaN stays NaN (max() would drop it)
             if self._has_d:
-                s += sum(m.d.tolist())
+                s += sum(map(abs, m.d.tolist()))
         except AttributeError:  # not numpy arrays: the slow, general check
             check_measurement(m, self._ny)
             ys, rs = np.asarray(m.y, dtype=float).tolist(), np.asarray(m.y_sp, dtype=float).tolist()
             s = 0.0
-        if not math.isfinite(s):  # a NaN/inf somewhere (or overflow): the full check raises
+        if not s <= MEASUREMENT_LIMIT:  # a NaN/inf or an absurd value somewhere: the full check raises
             check_measurement(m, self._ny)
         return np.array(self._law.update(rs, ys))  # type: ignore[union-attr]
 
