@@ -1,6 +1,7 @@
 """DDPG controller: equations, mechanisms, fast == autograd, checkpoints, closed loop (fast, ≤ ~60 s)."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -12,11 +13,12 @@ from bench.metrics import compute_metrics
 from bench.runner import run_closed_loop
 from controllers import make_controller
 from controllers.base import Measurement
-from controllers.ddpg import DDPGConfig, DDPGController, DDPGPretrainedController
-from controllers.ddpg.agent import LearningSwitch, NumpyPolicy, Scaling
+from controllers.ddpg import CASE_PROFILES, PROFILES, DDPGConfig, DDPGController, changes_from_table1
+from controllers.ddpg.agent import DDPGAgent, LearningSwitch, NumpyPolicy, Scaling
 from controllers.ddpg.checkpoint import load_checkpoint
+from controllers.ddpg.config import BOOKKEEPING
 from controllers.ddpg.fast import FastDDPG
-from controllers.ddpg.networks import Batch, ReferenceDDPG, invert_gradients, soft_update_
+from controllers.ddpg.networks import Batch, ReferenceDDPG, fold_policy, invert_gradients, soft_update_
 from controllers.ddpg.replay import ReplayMemory
 
 torch.set_num_threads(1)
@@ -27,6 +29,19 @@ def _batch(gen: torch.Generator, ns: int, nu: int, B: int = 32, dtype=torch.floa
                  a=torch.rand(B, nu, generator=gen, dtype=dtype) * 2.4 - 1.2,   # some outside ±1
                  r=torch.randn(B, 1, generator=gen, dtype=dtype),
                  s2=torch.randn(B, ns, generator=gen, dtype=dtype))
+
+
+def _policy(learner, sc: Scaling) -> NumpyPolicy:
+    return NumpyPolicy(fold_policy(learner.actor_params(), learner.cfg.bn_eps, sc), sc)
+
+
+def _trained_fast(sc: Scaling, updates: int = 20) -> FastDDPG:
+    """A fast learner whose weights and running statistics moved away from their initial values."""
+    fast = FastDDPG(sc.ns, sc.nu, DDPGConfig(seed=0), torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(updates):
+        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    return fast
 
 
 def _pair(ns: int = 3, nu: int = 2, dtype=torch.float64, **cfg):
@@ -288,10 +303,116 @@ def test_profiles_and_overrides():
         DDPGConfig(tau=0.0)
     ctrl = make_controller("ddpg", "plant_change", profile="quick", variant="pretrained")
     assert isinstance(ctrl, DDPGController) and ctrl.config.variant == "pretrained" and ctrl.learns_online
-    assert DDPGPretrainedController.config_class().variant == "pretrained"
-    with pytest.raises(ValueError, match="plant_change"):
+    assert make_controller("ddpg_pretrained", "plant_change", profile="quick").config == ctrl.config
+    with pytest.raises(ValueError, match="pretrain_case"):
         make_controller("ddpg", "siso", variant="pretrained")
+    no_pretrain = dataclasses.replace(plants.make_case("plant_change"), pretrain_case=None)
+    with pytest.raises(ValueError, match="pretrain_case"):
+        make_controller("ddpg", no_pretrain, variant="pretrained")
     assert not make_controller("ddpg", "siso", profile="quick").learns_online
+
+
+def test_class_attributes():
+    from controllers.registry import entry
+    c = DDPGController
+    assert (c.name, c.config_class, c.deterministic, c.learns_online, c.color) == ("ddpg", DDPGConfig, False, True,
+                                                                                  "tab:red")
+    assert entry("ddpg").learns_online and not entry("ddpg").deterministic
+    # an instance learns online exactly when its case has plant changes
+    assert make_controller("ddpg", "plant_change").learns_online and not make_controller("ddpg", "hvac").learns_online
+
+
+def test_for_case_is_profile_then_case_values_then_overrides():
+    siso = plants.make_case("siso")
+    assert DDPGConfig.for_case("siso", "standard", seed=1) == DDPGConfig("standard", seed=1)
+    assert DDPGConfig.for_case(siso, "standard", seed=1) == DDPGConfig("standard", seed=1)
+    m = DDPGConfig.for_case("mimo", "standard", seed=1)
+    assert (m.gamma, m.batch_size, m.critic_lr, m.action_basis, m.train_steps, m.select_every, m.seed) == (
+        0.95, 256, 1e-3, "svd", 150_000, 10_000, 1)
+    o = DDPGConfig.for_case("mimo", "standard", gamma=0.9, train_steps=2000)   # explicit values always win
+    assert (o.gamma, o.train_steps, o.batch_size, o.warmup_steps) == (0.9, 2000, 256, 5_000)
+    h = DDPGConfig.for_case("hvac", "standard")
+    assert (h.reward, h.include_disturbances, h.noise_sigma_final) == ("linear", True, 0.02)
+    assert DDPGConfig.for_case(plants.make_case("mimo"), "quick") == DDPGConfig("quick")
+    # a case the profile tables do not know gets the profile's defaults
+    toy = dataclasses.replace(siso, name="toy")
+    assert DDPGConfig.for_case(toy, "standard") == DDPGConfig("standard")
+    assert DDPGConfig.for_case("toy") == DDPGConfig()
+    with pytest.raises(ValueError, match="unknown DDPG profile"):
+        DDPGConfig.for_case("siso", "fastest")
+    with pytest.raises(ValueError, match="unknown DDPG option"):
+        DDPGConfig.for_case("siso", "standard", learning_rate=1.0)
+    # pure: a new object each call, the profile tables untouched
+    tables = copy.deepcopy((PROFILES, CASE_PROFILES))
+    a, b = DDPGConfig.for_case("hvac", "standard", seed=2), DDPGConfig.for_case("hvac", "standard", seed=2)
+    assert a == b and a is not b and (PROFILES, CASE_PROFILES) == tables
+
+
+def test_controller_uses_the_config_it_is_given():
+    cfg = DDPGConfig("standard", seed=0)                  # the case-independent part: Table 1's γ, box actions
+    before = cfg.to_dict()
+    ctrl = DDPGController(plants.make_case("mimo"), cfg)
+    assert ctrl.config is cfg and cfg.to_dict() == before
+    assert ctrl.config.gamma == 0.99 and ctrl.scaling.u_map is None
+    assert make_controller("ddpg", "mimo", profile="standard", seed=0).config == DDPGConfig.for_case(
+        "mimo", "standard", seed=0)
+    assert DDPGController(plants.make_case("siso")).config == DDPGConfig()
+
+
+def test_changes_from_table1_are_those_of_the_config_used():
+    assert changes_from_table1(DDPGConfig()) == {}
+    std = changes_from_table1(DDPGConfig.for_case("mimo", "standard", seed=2, cache_dir="/tmp/agents"))
+    # as the committed standard run's record (results/reference/cells/mimo__ddpg__seed*.json)
+    assert std == {"action_basis": ("box", "svd"), "batch_size": (32, 256), "critic_lr": (1e-4, 1e-3),
+                   "gamma": (0.99, 0.95), "online_fresh_replay": (False, True), "online_noise_sigma": (None, 0.05),
+                   "online_updates_per_step": (1, 10), "select_every": (0, 10_000), "state_clip": (None, 2.0),
+                   "train_steps": (300_000, 150_000), "warmup_steps": (50_000, 5_000)}
+    used = DDPGConfig.for_case("mimo", "standard", seed=2, train_steps=2000, validate_every=500, variant="pretrained",
+                               checkpoint="x.pt", save_checkpoint="y.pt")
+    ch = changes_from_table1(used)
+    assert ch["train_steps"] == (300_000, 2000) and ch["batch_size"] == (32, 256)
+    assert not set(ch) & BOOKKEEPING and "seed" in BOOKKEEPING and "validate_every" in BOOKKEEPING
+
+
+#: ``training_key`` of the standard configurations, computed with the code before the refactoring
+#: (cached agents keep loading)
+_STANDARD_KEYS = {"siso": "ddpg_siso_seed0_aa48e4d901a7", "mimo": "ddpg_mimo_seed0_112fc777a5d4",
+                  "hvac": "ddpg_hvac_seed0_13da4090c5f2"}
+
+
+@pytest.mark.parametrize("case_name", sorted(_STANDARD_KEYS))
+def test_training_key_is_unchanged(case_name):
+    cfg = DDPGConfig.for_case(case_name, "standard", seed=0)
+    assert cfg.training_key(case_name, cfg.train_steps) == _STANDARD_KEYS[case_name]
+    again = DDPGConfig.for_case(case_name, "standard", seed=0, cache_dir="/tmp/agents", validate_every=10)
+    assert again.training_key(case_name, cfg.train_steps) == _STANDARD_KEYS[case_name]
+    if case_name == "siso":   # the pretrained plant_change variant loads the siso agent
+        pre = DDPGConfig.for_case("plant_change", "standard", seed=0, variant="pretrained")
+        assert pre.training_key("siso", pre.train_steps) == _STANDARD_KEYS["siso"]
+
+
+def test_prepare_is_idempotent_and_records_explicit_overrides(monkeypatch):
+    ctrl = make_controller("ddpg", "siso", profile="quick", seed=0, train_steps=300, warmup_steps=100, critic_lr=2e-4)
+    with pytest.raises(RuntimeError, match="prepare"):
+        ctrl.reset()
+    info = ctrl.prepare()
+    assert info["changes_from_table1"]["critic_lr"] == [1e-4, 2e-4]
+    assert info["changes_from_table1"]["train_steps"] == [300_000, 300]
+    agent, theta = ctrl.agent, ctrl.agent.learner.theta.clone()
+    from controllers.ddpg import controller as controller_module
+    monkeypatch.setattr(controller_module, "train_offline", lambda *a, **k: pytest.fail("prepare() trained again"))
+    assert ctrl.prepare() is info
+    assert ctrl.agent is agent and torch.equal(agent.learner.theta, theta)
+    ctrl.reset()
+
+
+def test_a_case_unknown_to_the_profiles_trains_on_itself():
+    toy = dataclasses.replace(plants.make_case("siso", seed=0), name="toy")   # not a registered case name
+    ctrl = make_controller("ddpg", toy, profile="standard", seed=0, train_steps=150, warmup_steps=100)
+    assert ctrl.config == DDPGConfig("standard", seed=0, train_steps=150, warmup_steps=100)
+    info = ctrl.prepare()
+    ref = make_controller("ddpg", "siso", profile="standard", seed=0, train_steps=150, warmup_steps=100)
+    assert info["learning_curve"] == ref.prepare()["learning_curve"]
 
 
 def test_noise_annealing_schedule():
@@ -362,19 +483,34 @@ def test_checkpoint_selection_never_picks_a_non_finite_score(monkeypatch):
 # --- acting: numpy policy == torch policy, reproducibility -----------------------------------
 
 def test_numpy_policy_matches_torch_policy():
-    cfg = DDPGConfig(seed=0)
     case = plants.make_case("hvac")
     sc = Scaling.for_plant(case.plant, include_disturbances=True)
-    fast = FastDDPG(sc.ns, sc.nu, cfg, torch.Generator().manual_seed(0))
-    gen = torch.Generator().manual_seed(1)
-    for _ in range(20):                                   # move running statistics away from (0, 1)
-        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
-    pol = NumpyPolicy(fast.folded_actor(), sc)
-    pol_fast = NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)
+    fast = _trained_fast(sc)                              # running statistics away from (0, 1)
     y, ysp, d = np.array([31.0]), np.array([33.0]), np.array([0.7, 75.0, 6.0])
     z = fast.policy(torch.as_tensor(sc.state(y, ysp, d), dtype=torch.float32)[None])[0].numpy()
-    assert np.allclose(pol(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
-    assert np.allclose(pol_fast(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+    assert np.allclose(_policy(fast, sc)(y, ysp, d), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+
+
+@pytest.mark.parametrize("case_name,kw", [
+    ("siso", {}), ("mimo", {"clip": 2.0, "action_basis": "svd"}), ("hvac", {"include_disturbances": True}),
+    ("mimo", {"clip": 2.0, "state_error": True, "error_scale": 0.2})])
+def test_numpy_policy_is_identical_for_both_implementations(case_name, kw):
+    """One folding (``networks.fold_policy``) for both learners: the same weights give the same
+    float32 layers and bit-identical actions, through ``DDPGAgent.numpy_policy`` too."""
+    plant = plants.make_case(case_name).plant
+    sc = Scaling.for_plant(plant, **{"include_disturbances": False, **kw})
+    cfg = DDPGConfig(seed=0)
+    fast_agent, ref_agent = DDPGAgent(sc, cfg), DDPGAgent(sc, cfg, implementation="reference")
+    fast_agent.learner = _trained_fast(sc)
+    ref_agent.learner.actor.load_state_dict(fast_agent.learner.state_modules()["actor"], strict=False)
+    for (Wf, bf), (Wr, br) in zip(fast_agent.folded_policy(), ref_agent.folded_policy()):
+        assert Wf.dtype == np.float32 and np.array_equal(Wf, Wr) and np.array_equal(bf, br)
+    pf, pr = fast_agent.numpy_policy(), ref_agent.numpy_policy()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        y, ysp = rng.uniform(-2, 12, plant.ny), rng.uniform(0, 10, plant.ny)
+        d = rng.uniform(plant.d_min, plant.d_max) if sc.nd else None
+        assert np.array_equal(pf(y, ysp, d), pr(y, ysp, d))
 
 
 def test_svd_action_basis():
@@ -395,14 +531,10 @@ def test_svd_action_basis():
     assert np.max(np.abs(sc.to_norm(corners))) == pytest.approx(1.0)
     one = Scaling.for_plant(plants.make_case("siso").plant, include_disturbances=False, action_basis="svd")
     assert np.allclose(one.M, np.diag(one.u_half))                    # one input: the box itself
-    fast = FastDDPG(sc.ns, sc.nu, DDPGConfig(seed=0), torch.Generator().manual_seed(0))
-    gen = torch.Generator().manual_seed(1)
-    for _ in range(20):
-        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    fast = _trained_fast(sc)
     y, ysp = np.array([2.9, 2.6]), np.array([3.0, 2.5])
     z = fast.policy(torch.as_tensor(sc.state(y, ysp), dtype=torch.float32)[None])[0].numpy()
-    for p in (NumpyPolicy(fast.folded_actor(), sc), NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)):
-        assert np.allclose(p(y, ysp), sc.M @ z + sc.u_mid, rtol=1e-4, atol=1e-3)
+    assert np.allclose(_policy(fast, sc)(y, ysp), sc.M @ z + sc.u_mid, rtol=1e-4, atol=1e-3)
     with pytest.raises(ValueError, match="action_basis"):
         DDPGConfig(action_basis="pca")
 
@@ -425,23 +557,17 @@ def test_svd_action_basis_training_and_checkpoint(tmp_path):
 
 
 def test_state_clip_in_numpy_and_torch_policy():
-    cfg = DDPGConfig(seed=0)
     case = plants.make_case("mimo")
     sc = Scaling.for_plant(case.plant, include_disturbances=False, clip=2.0)
-    fast = FastDDPG(sc.ns, sc.nu, cfg, torch.Generator().manual_seed(0))
-    gen = torch.Generator().manual_seed(1)
-    for _ in range(20):
-        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
-    pol_fast = NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)
-    pol = NumpyPolicy(fast.folded_actor(), sc)
+    fast = _trained_fast(sc)
+    pol = _policy(fast, sc)
     y, ysp = np.array([40.0, -30.0]), np.array([2.0, 2.5])     # y far outside [0, 5]²: clipped to [-2.5, 7.5]
     s = sc.state(y, ysp)
     assert np.allclose(s, [2.0, -2.0, -0.2, 0.0])
     assert np.allclose(sc.obs(np.concatenate([y, ysp])), s)
     z = fast.policy(torch.as_tensor(s, dtype=torch.float32)[None])[0].numpy()
-    for p in (pol, pol_fast):
-        assert np.allclose(p(y, ysp), sc.to_phys(z), rtol=1e-4, atol=1e-3)
-        assert np.allclose(p(y, ysp), p(np.array([7.5, -2.5]), ysp), rtol=1e-5, atol=1e-5)
+    assert np.allclose(pol(y, ysp), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+    assert np.allclose(pol(y, ysp), pol(np.array([7.5, -2.5]), ysp), rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="state_clip"):
         DDPGConfig(state_clip=0.0)
 
@@ -449,7 +575,6 @@ def test_state_clip_in_numpy_and_torch_policy():
 def test_refresh_policy_in_place_equals_a_new_policy():
     """The online learner refreshes its numpy policy in place after each update: same object,
     same actions as a freshly folded policy; shape mismatches are refused."""
-    from controllers.ddpg.agent import DDPGAgent
     case = plants.make_case("hvac")
     sc = Scaling.for_plant(case.plant, include_disturbances=True)
     agent = DDPGAgent(sc, DDPGConfig(seed=0))
@@ -470,21 +595,16 @@ def test_refresh_policy_in_place_equals_a_new_policy():
 def test_error_state_in_numpy_and_torch_policy():
     """§3.1's ⟨y, y − y_sp⟩: the second block is the error, centred at 0, half-width error_scale × the
     output half-width, clipped like the rest; numpy (folded) and torch policies agree."""
-    cfg = DDPGConfig(seed=0)
     case = plants.make_case("mimo")
     sc = Scaling.for_plant(case.plant, include_disturbances=False, clip=2.0, state_error=True, error_scale=0.2)
-    fast = FastDDPG(sc.ns, sc.nu, cfg, torch.Generator().manual_seed(0))
-    gen = torch.Generator().manual_seed(1)
-    for _ in range(20):
-        fast.update(Batch(*(torch.randn(32, n, generator=gen) for n in (sc.ns, sc.nu, 1, sc.ns))))
+    fast = _trained_fast(sc)
     y, ysp = np.array([2.2, 0.5]), np.array([2.0, 2.5])
     s = sc.state(y, ysp)
     # y: (2.2 − 2.5)/2.5, (0.5 − 2.5)/2.5; e = y − y_sp = [0.2, −2.0] over 0.2·2.5 = 0.5 → [0.4, −4 → −2]
     assert np.allclose(s, [-0.12, -0.8, 0.4, -2.0])
     assert np.allclose(sc.obs(np.concatenate([y, ysp])), s)
     z = fast.policy(torch.as_tensor(s, dtype=torch.float32)[None])[0].numpy()
-    for p in (NumpyPolicy(fast.folded_actor(), sc), NumpyPolicy(fast.fold_numpy(sc), sc, folded=True)):
-        assert np.allclose(p(y, ysp), sc.to_phys(z), rtol=1e-4, atol=1e-3)
+    assert np.allclose(_policy(fast, sc)(y, ysp), sc.to_phys(z), rtol=1e-4, atol=1e-3)
     assert sc.to_dict()["error"] is True
     with pytest.raises(ValueError, match="error_scale"):
         DDPGConfig(error_scale=0.0)

@@ -4,8 +4,8 @@ switch, and the numpy policy used for acting.
 State (§3.1, §8.4): ``s = ⟨y, y_sp⟩`` — or, with ``state_error``, the paper's other example
 ``⟨y, y − y_sp⟩`` (§3.1) — optionally followed by the measured disturbances ``d``
 (``include_disturbances``, heating coil).  Network inputs are ``(v − centre)/half_width`` per
-entry, with the plant's known ranges (ours; ``STATE_RANGES``): outputs *and* setpoints share the
-output range, so the tracking error stays a difference of two inputs; the error ``y − y_sp``
+entry, with the plant's known ranges (ours; ``plant.operating_range()``): outputs *and* setpoints
+share the output range, so the tracking error stays a difference of two inputs; the error ``y − y_sp``
 (``state_error``) is centred at 0 with half-width ``error_scale`` × the output half-width;
 disturbances use their random-walk range.  Actions: ``u = u_mid + u_half·z`` with ``z`` the
 actor's linear output, so ``z = ±1`` are the bounds (eq. 21 is applied there).  With
@@ -23,24 +23,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from plants.linear import static_gains
+
 from .config import DDPGConfig
 from .fast import FastDDPG
-from .networks import ReferenceDDPG
+from .networks import ReferenceDDPG, fold_policy
 from .noise import OUNoise
 from .replay import ReplayMemory
 
-__all__ = ["Scaling", "STATE_RANGES", "LearningSwitch", "DDPGAgent", "NumpyPolicy"]
-
-#: Output (and setpoint) range per plant used to normalise network inputs (ours):
-#:   paper machine: outputs live in [0, 10] % (SPEC §1.1; setpoints {0, …, 10});
-#:   distillation:  outputs in [0, 5]² (SPEC §1.2; the training setpoints' range);
-#:   heating coil:  T_ao in [15, 50] °C (covers the training initial states — steady states for
-#:                  valve 170…300 over the disturbance range — and the setpoints 30…35 °C).
-STATE_RANGES: dict[str, tuple[list[float], list[float]]] = {
-    "paper_machine": ([0.0], [10.0]),
-    "distillation": ([0.0, 0.0], [5.0, 5.0]),
-    "heating_coil": ([15.0], [50.0]),
-}
+__all__ = ["Scaling", "LearningSwitch", "DDPGAgent", "NumpyPolicy"]
 
 
 @dataclass(frozen=True)
@@ -68,8 +59,7 @@ class Scaling:
     @classmethod
     def for_plant(cls, plant, include_disturbances: bool, clip: float | None = None, state_error: bool = False,
                   error_scale: float = 1.0, action_basis: str = "box") -> "Scaling":
-        lo, hi = STATE_RANGES.get(plant.name, (list(plant.y_min), list(plant.y_max)))
-        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        lo, hi = (np.asarray(v, float) for v in plant.operating_range())   # outputs and setpoints
         parts_lo, parts_hi = [lo, lo], [hi, hi]
         if state_error:   # y − y_sp: centre 0, half-width error_scale·(hi − lo)/2
             half = float(error_scale) * (hi - lo) / 2
@@ -153,7 +143,6 @@ def svd_action_map(plant, u_mid: np.ndarray, u_half: np.ndarray) -> np.ndarray:
     vectors of the steady-state gain of the plant linearised at the steady state of ``u_mid``
     (nominal disturbances), columns by decreasing singular value, signed so the largest entry is
     positive; ``h_i = Σ_j |V_ji|·u_half_j``."""
-    from controllers.pid_tuning import static_gains
     x = plant.steady_state(u_mid)
     G0, _ = static_gains(plant.linearize(x, u_mid))
     _, _, Vt = np.linalg.svd(G0)
@@ -242,26 +231,12 @@ class NumpyPolicy:
     ``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3`` with ``x = ⟨y, y_sp[, d]⟩`` (``⟨y, y − y_sp[, d]⟩``
     with ``Scaling.error``) in physical units."""
 
-    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], scaling: Scaling, folded: bool = False) -> None:
-        """``layers``: the eval-mode actor as ``[(W, b)] × 3`` with ``W`` as (out, in), float64
-        (``networks.fold_actor``); or, with ``folded=True``, already in physical units with ``W``
-        as (in, out) float32 (``FastDDPG.fold_numpy``)."""
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], scaling: Scaling) -> None:
+        """``layers``: ``[(W, b)] × 3`` in physical units, ``W`` as (in, out), float32
+        (``networks.fold_policy``)."""
         f32 = np.float32
-        if folded:
-            (self.W1, self.b1), (self.W2, self.b2), (self.W3, self.b3) = layers
-        else:
-            (W1, b1), (W2, b2), (W3, b3) = layers
-            # input: s = (x − c)/h  →  W1 s = (W1/h) x − (W1/h) c
-            W1x = W1 / scaling.s_half[None, :]
-            b1x = b1 - W1x @ scaling.s_centre
-            # output: u = u_mid + M·z
-            W3u = scaling.M @ W3
-            b3u = scaling.u_mid + scaling.M @ b3
-            self.W1, self.b1 = np.ascontiguousarray(W1x.T, f32), b1x.astype(f32)
-            self.W2, self.b2 = np.ascontiguousarray(W2.T, f32), b2.astype(f32)
-            self.W3, self.b3 = np.ascontiguousarray(W3u.T, f32), b3u.astype(f32)
+        (self.W1, self.b1), (self.W2, self.b2), (self.W3, self.b3) = layers
         self.nd = scaling.nd
-        self.folded = bool(folded)
         xb = scaling.x_bounds
         self._xlo, self._xhi = (None, None) if xb is None else (xb[0].astype(f32), xb[1].astype(f32))
         self._x = np.empty(scaling.ns, dtype=f32)
@@ -269,7 +244,7 @@ class NumpyPolicy:
         self._error = scaling.error
 
     def load_folded(self, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
-        """Overwrite the weights in place with ``FastDDPG.fold_numpy`` output of the same shapes.
+        """Overwrite the weights in place with ``networks.fold_policy`` output of the same shapes.
         The online learner refreshes its policy after every update; reusing the buffers avoids a
         new ≈ 0.5 MB policy per update (online ``act`` median 53–57 → ≈ 50 µs; the rest is the
         cache the updates evict)."""
@@ -354,22 +329,21 @@ class DDPGAgent:
         sc = self.scaling
         return z if sc.u_map is None else sc.to_norm(sc.u_mid + sc.u_half * z)
 
+    def folded_policy(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The current actor folded for acting (``networks.fold_policy``; same values from either
+        implementation holding the same weights)."""
+        return fold_policy(self.learner.actor_params(), self.cfg.bn_eps, self.scaling)
+
     def numpy_policy(self) -> NumpyPolicy:
-        if isinstance(self.learner, FastDDPG):
-            return NumpyPolicy(self.learner.fold_numpy(self.scaling), self.scaling, folded=True)
-        else:
-            from .networks import fold_actor
-            sd = {k: v.detach() for k, v in self.learner.actor.state_dict().items()}
-            layers = [(W.double().numpy(), b.double().numpy()) for W, b in fold_actor(sd, self.cfg.bn_eps)]
-        return NumpyPolicy(layers, self.scaling)
+        return NumpyPolicy(self.folded_policy(), self.scaling)
 
     def refresh_policy(self, policy: NumpyPolicy | None) -> NumpyPolicy:
-        """The current actor as a ``NumpyPolicy``: written into ``policy``'s buffers when it came from
-        the fast implementation (same values as a new ``numpy_policy()``), else a new one."""
-        if policy is not None and isinstance(self.learner, FastDDPG) and policy.folded:
-            policy.load_folded(self.learner.fold_numpy(self.scaling))
-            return policy
-        return self.numpy_policy()
+        """The current actor as a ``NumpyPolicy``, written into ``policy``'s buffers (same values
+        as a new ``numpy_policy()``); a new one if ``policy`` is ``None``."""
+        if policy is None:
+            return self.numpy_policy()
+        policy.load_folded(self.folded_policy())
+        return policy
 
     # --- learning ---------------------------------------------------------------------------
     def store(self, s: np.ndarray, a: np.ndarray, r: float, s2: np.ndarray) -> bool:

@@ -1,16 +1,20 @@
 """``DDPGController``: the benchmark's interface (controllers.base.Controller) around the agent.
 
-* ``siso``, ``mimo``, ``hvac``: ``prepare()`` trains offline on the case's training episodes
-  (``train.train_offline``) or loads ``config.checkpoint``; ``act(m)`` is then the deterministic
-  policy (no noise) as a numpy forward pass with batch norm folded in.
-* ``plant_change`` (paper case 4), ``learns_online = True``: one continuous online-learning run.
+* A case without plant changes (``siso``, ``mimo``, ``hvac``): ``prepare()`` trains offline on the
+  case's training episodes (``train.train_offline``) or loads ``config.checkpoint``; ``act(m)`` is
+  then the deterministic policy (no noise) as a numpy forward pass with batch norm folded in.
+* A case with plant changes (``case.events``; ``plant_change``, paper case 4): the instance's
+  ``learns_online`` is true, one continuous online-learning run.
   ``variant="online"``: from scratch — the first ``online_warmup_steps`` actions are random
   (Table 1's 50 000-step warm-up is impossible in a 6000-step run), then ``act`` adds OU noise and
   ``observe`` stores the transition and does ``online_updates_per_step`` updates.
-  ``variant="pretrained"``: ``prepare()`` first trains on ``siso`` (same plant, its own training
-  episodes), then the same online learning runs on ``plant_change`` (no warm-up).
+  ``variant="pretrained"`` (needs ``case.pretrain_case``, e.g. ``siso`` for ``plant_change``):
+  ``prepare()`` first trains on the pretrain case (same plant, its own training episodes), then
+  the same online learning runs on the case (no warm-up).
   In both, the §8.6 learning switch stops learning, storing and (§8.7) noise once tracking, and
   turns it back on when the error grows (the plant change).
+
+``prepare()`` is idempotent: later calls return the first call's record.
 """
 from __future__ import annotations
 
@@ -24,10 +28,10 @@ import torch
 from ..base import Controller, Measurement, check_measurement
 from .agent import DDPGAgent, LearningSwitch, Scaling
 from .checkpoint import load_checkpoint, save_checkpoint
-from .config import CASE_PROFILES, DDPGConfig, profile_changes
+from .config import DDPGConfig, changes_from_table1
 from .train import train_offline
 
-__all__ = ["DDPGController", "DDPGPretrainedController", "DDPGPretrainedConfig", "setup_torch"]
+__all__ = ["DDPGController", "setup_torch"]
 
 
 def setup_torch() -> None:
@@ -42,19 +46,25 @@ class DDPGController(Controller):
 
     name = "ddpg"
     config_class = DDPGConfig
+    deterministic = False
+    #: the class *may* learn online; an instance learns online when its case has plant changes
+    learns_online = True
+    color = "tab:red"
 
     def __init__(self, case: Any, config: DDPGConfig | None = None) -> None:
-        config = DDPGConfig() if config is None else config
-        # per-case profile values (never over fields the caller set explicitly)
-        explicit = getattr(config, "_explicit", frozenset())
-        for k, v in CASE_PROFILES.get(config.profile, {}).get(case.name, {}).items():
-            if k not in explicit:
-                setattr(config, k, v)
+        """``config`` is used as it is (``DDPGConfig.for_case`` resolves a profile's per-case
+        values; ``None``: Table 1)."""
+        config = DDPGConfig.for_case(case) if config is None else config
         super().__init__(case, config)
-        self.online = bool(case.events) or case.name == "plant_change"
+        self.online = bool(case.events)
         self.learns_online = self.online
-        if config.variant == "pretrained" and not self.online:
-            raise ValueError(f"variant='pretrained' applies to the plant_change case only, not {case.name!r}")
+        if config.variant == "pretrained":
+            if getattr(case, "pretrain_case", None) is None:
+                raise ValueError(f"variant='pretrained' needs a case with a pretrain_case to train on first; "
+                                 f"case {case.name!r} has none")
+            if not self.online:
+                raise ValueError(f"variant='pretrained' pretrains for an online run, but case {case.name!r} "
+                                 "has no plant changes (events)")
         if config.include_disturbances and case.plant.nd == 0:
             raise ValueError(f"include_disturbances=True but case {case.name!r} has no measured disturbances")
         self.reward_name = config.reward or case.reward
@@ -65,27 +75,30 @@ class DDPGController(Controller):
         self.agent: DDPGAgent | None = None
         self.policy = None
         self.train_info: dict[str, Any] = {}
-        self._online_stats: dict[str, float] = {}
 
     # --- design procedure -------------------------------------------------------------------
     def prepare(self, progress: bool = False) -> dict[str, Any]:
+        """Train (or load) the agent; idempotent: later calls return the same record."""
+        if self.agent is not None:
+            return self.train_info
         setup_torch()
         cfg = self.config
-        self.agent = DDPGAgent(self.scaling, cfg)
+        agent = DDPGAgent(self.scaling, cfg)
         info: dict[str, Any] = {"profile": cfg.profile, "variant": cfg.variant if self.online else "offline",
-                                "reward": self.reward_name, "changes_from_table1": {
-                                    k: list(v) for k, v in profile_changes(cfg.profile, self.case.name).items()}}
+                                "reward": self.reward_name,
+                                "changes_from_table1": {k: list(v) for k, v in changes_from_table1(cfg).items()}}
         steps = cfg.pretrain_steps if (self.online and cfg.pretrain_steps is not None) else cfg.train_steps
+        train_case = self._train_case_name()
         cached = None
         if cfg.cache_dir and not (self.online and cfg.variant == "online"):
-            cached = os.path.join(cfg.cache_dir, cfg.training_key(self._train_case_name(), steps) + ".pt")
+            cached = os.path.join(cfg.cache_dir, cfg.training_key(train_case, steps) + ".pt")
         checkpoint = cfg.checkpoint or (cached if cached and os.path.isfile(cached) else None)
         if checkpoint:
-            payload = load_checkpoint(checkpoint, case=self._train_case_name(), ns=self.scaling.ns,
+            payload = load_checkpoint(checkpoint, case=train_case, ns=self.scaling.ns,
                                       nu=self.scaling.nu, hidden=tuple(cfg.hidden), state_error=self.scaling.error,
                                       action_map=self.scaling.M)
             try:
-                self.agent.load_state_dict(payload["agent"])
+                agent.load_state_dict(payload["agent"])
             except (KeyError, TypeError) as exc:
                 raise ValueError(f"DDPG checkpoint {checkpoint!r} is incomplete: missing {exc}") from exc
             result = dict(payload.get("info", {}))
@@ -95,24 +108,29 @@ class DDPGController(Controller):
             result = {"train_steps": 0, "train_s": 0.0, "updates": 0, "episodes": 0, "learning_curve": [],
                       "online_warmup_steps": cfg.online_warmup_steps}
         else:
-            import plants
-            train_case = plants.make_case(self._train_case_name(), seed=self.case.seed)
-            reward = self.reward_name if not self.online else (cfg.reward or train_case.reward)
-            result = train_offline(self.agent, train_case, cfg, reward, steps=steps, progress=progress,
-                                   validate_every=cfg.validate_every, desc=f"ddpg {self.case.name} seed {cfg.seed}")
+            if self.online:   # the pretrained variant: offline on the pretrain case first
+                import plants
+                case = plants.make_case(train_case, seed=self.case.seed)
+                reward = cfg.reward or case.reward
+            else:
+                case, reward = self.case, self.reward_name
+            result = train_offline(agent, case, cfg, reward, steps=steps, progress=progress,
+                                   desc=f"ddpg {self.case.name} seed {cfg.seed}")
             if self.online:
-                result["pretrained_on"] = train_case.name
+                result["pretrained_on"] = case.name
         for path in {p for p in (cfg.save_checkpoint, cached if cached and not checkpoint else None) if p}:
-            save_checkpoint(path, agent_state=self.agent.state_dict(), config=cfg.to_dict(),
-                            case=self._train_case_name(), scaling=self.scaling.to_dict(),
+            save_checkpoint(path, agent_state=agent.state_dict(), config=cfg.to_dict(),
+                            case=train_case, scaling=self.scaling.to_dict(),
                             info={k: v for k, v in result.items() if k not in ("learning_curve", "loaded_checkpoint")},
                             learning_curve=result.get("learning_curve", []))
-        self.policy = self.agent.numpy_policy()
+        self.policy = agent.numpy_policy()
         self.train_info = {**info, **result}
+        self.agent = agent
         return self.train_info
 
     def _train_case_name(self) -> str:
-        return "siso" if (self.online and self.config.variant == "pretrained") else self.case.name
+        """The case the agent is trained offline on (and its checkpoints are named by)."""
+        return self.case.pretrain_case if self.config.variant == "pretrained" else self.case.name
 
     # --- closed loop ------------------------------------------------------------------------
     def reset(self) -> None:
@@ -198,18 +216,3 @@ class DDPGController(Controller):
         d["online"] = self.online
         return d
 
-
-class DDPGPretrainedConfig(DDPGConfig):
-    """``DDPGConfig`` whose ``variant`` defaults to ``"pretrained"``."""
-
-    def __init__(self, profile: str = "paper", **overrides: Any) -> None:
-        overrides.setdefault("variant", "pretrained")
-        super().__init__(profile, **overrides)
-
-
-class DDPGPretrainedController(DDPGController):
-    """The plant_change variant pretrained offline on ``siso``, then learning online; register as
-    ``"ddpg_pretrained": "controllers.ddpg:DDPGPretrainedController"``."""
-
-    name = "ddpg_pretrained"
-    config_class = DDPGPretrainedConfig

@@ -39,15 +39,17 @@ import torch
 from . import kernels as K
 from .networks import Actor, Batch, Critic, init_networks
 
-__all__ = ["FastDDPG", "LAYOUT_DOC", "warm_up_kernels"]
-
-LAYOUT_DOC = """flat layout (in this order); 'wt' = weight transposed, (in, out), with the bias as last row
-  actor:  l1.wt (ns, h1) | bn1.weight, bn1.bias (h1) | l2.wt (h1, h2) | bn2.weight, bn2.bias (h2) | l3.wt (h2+1, nu)
-  critic: l1.wt (ns, h1) | bn1.weight, bn1.bias (h1) | l2.wt (h1+nu+1, h2) | l3.wt (h2+1, 1)
-  running statistics: actor bn1 mean, var | actor bn2 mean, var | critic bn1 mean, var"""
+__all__ = ["FastDDPG", "warm_up_kernels"]
 
 
 def _layout(ns: int, nu: int, h1: int, h2: int) -> tuple[list[tuple[str, tuple[int, ...]]], int, int]:
+    """The flat layout, in this order ('wt' = weight transposed, (in, out), with the bias as last row):
+
+    * actor:  l1.wt (ns, h1) | bn1.weight, bn1.bias (h1) | l2.wt (h1, h2) | bn2.weight, bn2.bias (h2) | l3.wt (h2+1, nu)
+    * critic: l1.wt (ns, h1) | bn1.weight, bn1.bias (h1) | l2.wt (h1+nu+1, h2) | l3.wt (h2+1, 1)
+    * running statistics: actor bn1 mean, var | actor bn2 mean, var | critic bn1 mean, var
+
+    Returns ``([(key, shape)], number of actor parameters, number of critic parameters)``."""
     actor = [("actor.l1.wt", (ns, h1)), ("actor.bn1.weight", (h1,)), ("actor.bn1.bias", (h1,)),
              ("actor.l2.wt", (h1, h2)), ("actor.bn2.weight", (h2,)), ("actor.bn2.bias", (h2,)),
              ("actor.l3.wt", (h2 + 1, nu))]
@@ -119,12 +121,17 @@ class FastDDPG:
         self.updates = 0
 
     # --- conversion to/from the reference modules' state dicts ------------------------------
-    def _load(self, views: dict[str, torch.Tensor], net: str, sd: dict[str, torch.Tensor]) -> None:
+    @staticmethod
+    def _net_views(views: dict[str, torch.Tensor], net: str):
+        """``(key, layer, view)`` of network ``net``'s entries, ``key`` without the ``net.`` prefix."""
+        prefix = net + "."
         for k, view in views.items():
-            n, key = k.split(".", 1)
-            if n != net:
-                continue
-            layer = key.split(".")[0]
+            if k.startswith(prefix):
+                key = k[len(prefix):]
+                yield key, key.split(".")[0], view
+
+    def _load(self, views: dict[str, torch.Tensor], net: str, sd: dict[str, torch.Tensor]) -> None:
+        for key, layer, view in self._net_views(views, net):
             if key.endswith(".wt"):
                 W = sd[f"{layer}.weight"]
                 bias = sd.get(f"{layer}.bias")
@@ -136,11 +143,7 @@ class FastDDPG:
 
     def _dump(self, views: dict[str, torch.Tensor], net: str) -> dict[str, torch.Tensor]:
         out: dict[str, torch.Tensor] = {}
-        for k, view in views.items():
-            n, key = k.split(".", 1)
-            if n != net:
-                continue
-            layer = key.split(".")[0]
+        for key, layer, view in self._net_views(views, net):
             if key.endswith(".wt"):
                 has_bias = layer != "l1" and not (net == "actor" and layer == "l2")
                 if has_bias:
@@ -202,34 +205,9 @@ class FastDDPG:
                            nP["actor.l3.wt"], out, 0)
             return torch.from_numpy(out)
 
-    def folded_actor(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The online actor in eval mode with batch norm folded into the linear layers:
-        ``[(W, b)]`` (numpy float64, ``W`` as (out, in)), see ``networks.fold_actor``."""
-        from .networks import fold_actor
-        st = self.state_modules()["actor"]
-        return [(W.double().numpy(), b.double().numpy()) for W, b in fold_actor(st, self.cfg.bn_eps)]
-
-    def fold_numpy(self, scaling) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The online actor in eval mode, batch norm, input normalisation and action scaling
-        folded in: ``[(W, b)] × 3`` with ``W`` as (in, out), float32 numpy, physical units
-        (``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3``); same maths as ``networks.fold_actor``."""
-        with torch.no_grad():
-            P, eps, h2 = self.P, self.cfg.bn_eps, self.h2
-            f = torch.float32
-            sc, sh = torch.as_tensor(scaling.s_centre, dtype=f), torch.as_tensor(scaling.s_half, dtype=f)
-            um, M = torch.as_tensor(scaling.u_mid, dtype=f), torch.as_tensor(scaling.M, dtype=f)
-            out = []
-            W = P["actor.l1.wt"].to(f) / sh[:, None]                    # s = (x − c)/h
-            for i, Wt in ((1, W), (2, P["actor.l2.wt"].to(f))):
-                k = P[f"actor.bn{i}.weight"].to(f) * (P[f"actor.bn{i}.running_var"].to(f) + eps).rsqrt()
-                b = P[f"actor.bn{i}.bias"].to(f) - P[f"actor.bn{i}.running_mean"].to(f) * k
-                Wk = Wt * k
-                if i == 1:
-                    b = b - sc @ Wk
-                out.append((Wk.numpy(), b.numpy()))
-            W3 = P["actor.l3.wt"].to(f)
-            out.append(((W3[:h2] @ M.T).numpy(), (um + M @ W3[h2]).numpy()))   # u = u_mid + M·z
-            return out
+    def actor_params(self) -> dict[str, torch.Tensor]:
+        """The online actor in ``networks.fold_policy``'s layout: views of the flat parameters."""
+        return {key: view for key, _, view in self._net_views(self.P, "actor")}
 
     # --- one update of Algorithm 1 (lines 13–24) -------------------------------------------------
     def update(self, b: Batch) -> None:

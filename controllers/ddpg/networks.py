@@ -20,7 +20,7 @@ Batch-norm modes (one place, used identically by the fast path):
     unbiased variance as ``torch.nn.BatchNorm1d``);
   * ``"batch"`` — batch statistics, running statistics untouched;
   * ``"eval"`` — running statistics (what the policy uses when acting, folded into the linear
-    layers by ``fold_actor``).
+    layers by ``fold_policy``, for either implementation).
 One update (Algorithm 1 lines 13–24):
   1. target (eq. 19): ``y = r + γ·Q'(s', μ'(s'))`` with the target actor and target critic in
      ``"eval"`` mode (their running statistics are soft-updated copies, like their weights);
@@ -37,13 +37,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Mapping
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 __all__ = ["Actor", "Critic", "batch_norm", "invert_gradients", "init_networks", "soft_update_",
-           "ReferenceDDPG", "Batch", "fold_actor"]
+           "ReferenceDDPG", "Batch", "fold_policy"]
 
 
 @dataclass
@@ -68,40 +70,46 @@ def batch_norm(x: torch.Tensor, bn: nn.BatchNorm1d, mode: str) -> torch.Tensor:
     raise ValueError(f"batch-norm mode {mode!r} is unknown; allowed: ['batch', 'eval', 'train']")
 
 
-class Actor(nn.Module):
+class _StateInput(nn.Module):
+    """The first layer of both networks: ``s → Linear(ns, h1) (no bias) → BN → ReLU``."""
+
+    def __init__(self, ns: int, h1: int, bn_momentum: float, bn_eps: float) -> None:
+        super().__init__()
+        self.l1 = nn.Linear(ns, h1, bias=False)
+        self.bn1 = nn.BatchNorm1d(h1, eps=bn_eps, momentum=bn_momentum)
+
+    def first_layer(self, s: torch.Tensor, bn: str) -> torch.Tensor:
+        return F.relu(batch_norm(self.l1(s), self.bn1, bn))
+
+
+class Actor(_StateInput):
     """μ(s) → z, the action in normalised units (linear output layer)."""
 
     def __init__(self, ns: int, nu: int, hidden: tuple[int, int] = (400, 300), bn_momentum: float = 0.01,
                  bn_eps: float = 1e-5) -> None:
-        super().__init__()
         h1, h2 = hidden
-        self.l1 = nn.Linear(ns, h1, bias=False)
-        self.bn1 = nn.BatchNorm1d(h1, eps=bn_eps, momentum=bn_momentum)
+        super().__init__(ns, h1, bn_momentum, bn_eps)
         self.l2 = nn.Linear(h1, h2, bias=False)
         self.bn2 = nn.BatchNorm1d(h2, eps=bn_eps, momentum=bn_momentum)
         self.l3 = nn.Linear(h2, nu)
 
     def forward(self, s: torch.Tensor, bn: str = "eval") -> torch.Tensor:
-        h1 = F.relu(batch_norm(self.l1(s), self.bn1, bn))
-        h2 = F.relu(batch_norm(self.l2(h1), self.bn2, bn))
+        h2 = F.relu(batch_norm(self.l2(self.first_layer(s, bn)), self.bn2, bn))
         return self.l3(h2)
 
 
-class Critic(nn.Module):
+class Critic(_StateInput):
     """Q(s, a) in reward units; the normalised action enters the second layer."""
 
     def __init__(self, ns: int, nu: int, hidden: tuple[int, int] = (400, 300), bn_momentum: float = 0.01,
                  bn_eps: float = 1e-5) -> None:
-        super().__init__()
         h1, h2 = hidden
-        self.l1 = nn.Linear(ns, h1, bias=False)
-        self.bn1 = nn.BatchNorm1d(h1, eps=bn_eps, momentum=bn_momentum)
+        super().__init__(ns, h1, bn_momentum, bn_eps)
         self.l2 = nn.Linear(h1 + nu, h2)
         self.l3 = nn.Linear(h2, 1)
 
     def forward(self, s: torch.Tensor, a: torch.Tensor, bn: str = "eval") -> torch.Tensor:
-        g1 = F.relu(batch_norm(self.l1(s), self.bn1, bn))
-        g2 = F.relu(self.l2(torch.cat([g1, a], dim=1)))
+        g2 = F.relu(self.l2(torch.cat([self.first_layer(s, bn), a], dim=1)))
         return self.l3(g2)[:, 0]
 
 
@@ -187,14 +195,42 @@ class ReferenceDDPG:
         self.updates += 1
         return {"critic_loss": float(critic_loss.detach()), "q_mean": float(q_pi.detach().mean())}
 
+    def actor_params(self) -> dict[str, torch.Tensor]:
+        """The online actor in ``fold_policy``'s layout (copies)."""
+        sd = {k: v.detach() for k, v in self.actor.state_dict().items()}
+        out = {"l1.wt": sd["l1.weight"].t().contiguous(), "l2.wt": sd["l2.weight"].t().contiguous(),
+               "l3.wt": torch.cat([sd["l3.weight"].t(), sd["l3.bias"][None]])}
+        for i in (1, 2):
+            out.update({f"bn{i}.{k}": sd[f"bn{i}.{k}"] for k in ("weight", "bias", "running_mean", "running_var")})
+        return out
 
-def fold_actor(actor_state: dict[str, torch.Tensor], bn_eps: float) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """The actor in ``"eval"`` mode as three affine layers ``[(W, b), …]`` with batch norm folded
-    in: ``BN(Wx) = (γ/√(σ²+ε))·W x + (β − μ γ/√(σ²+ε))``.  Keys as ``Actor.state_dict()``."""
-    out = []
-    for i in (1, 2):
-        W = actor_state[f"l{i}.weight"]
-        k = actor_state[f"bn{i}.weight"] / torch.sqrt(actor_state[f"bn{i}.running_var"] + bn_eps)
-        out.append((W * k[:, None], actor_state[f"bn{i}.bias"] - actor_state[f"bn{i}.running_mean"] * k))
-    out.append((actor_state["l3.weight"], actor_state["l3.bias"]))
-    return out
+
+def fold_policy(actor: Mapping[str, torch.Tensor], bn_eps: float, scaling) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The actor in ``"eval"`` mode as the three affine layers the numpy policy evaluates, in
+    physical units: batch norm folded in, ``BN(Wᵀx) = (W·k)ᵀx + (β − μ·k)`` with ``k = γ/√(σ² + ε)``;
+    the input normalisation ``s = (x − c)/h`` (``scaling.s_centre``, ``s_half``) into the first layer
+    and the action map ``u = u_mid + M·z`` (``scaling.M``) into the last.  Returns ``[(W, b)] × 3``,
+    float32 numpy, ``W`` as (in, out): ``u = W3ᵀ relu(W2ᵀ relu(W1ᵀ x + b1) + b2) + b3``.
+
+    ``actor``: the layout of ``fast.FastDDPG`` (``FastDDPG.actor_params``,
+    ``ReferenceDDPG.actor_params``): ``l1.wt`` (ns, h1), ``l2.wt`` (h1, h2) weights transposed,
+    ``l3.wt`` (h2 + 1, nu) with the bias as last row, ``bn{1,2}.weight|bias|running_mean|running_var``.
+    Computed in float32 with the same operations whichever implementation holds the weights, so
+    equal weights give identical actions."""
+    with torch.no_grad():
+        f = torch.float32
+        sc, sh = torch.as_tensor(scaling.s_centre, dtype=f), torch.as_tensor(scaling.s_half, dtype=f)
+        um, M = torch.as_tensor(scaling.u_mid, dtype=f), torch.as_tensor(scaling.M, dtype=f)
+        out = []
+        W = actor["l1.wt"].to(f) / sh[:, None]                       # s = (x − c)/h
+        for i, Wt in ((1, W), (2, actor["l2.wt"].to(f))):
+            k = actor[f"bn{i}.weight"].to(f) * (actor[f"bn{i}.running_var"].to(f) + bn_eps).rsqrt()
+            b = actor[f"bn{i}.bias"].to(f) - actor[f"bn{i}.running_mean"].to(f) * k
+            Wk = Wt * k
+            if i == 1:
+                b = b - sc @ Wk
+            out.append((Wk.numpy(), b.numpy()))
+        W3 = actor["l3.wt"].to(f)
+        h2 = W3.shape[0] - 1
+        out.append(((W3[:h2] @ M.T).numpy(), (um + M @ W3[h2]).numpy()))   # u = u_mid + M·z
+        return out

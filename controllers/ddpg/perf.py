@@ -21,7 +21,7 @@ import torch
 from .agent import NumpyPolicy, Scaling
 from .config import DDPGConfig
 from .fast import FastDDPG
-from .networks import ReferenceDDPG
+from .networks import ReferenceDDPG, fold_policy
 from .replay import ReplayMemory
 
 __all__ = ["benchmark_updates"]
@@ -67,9 +67,9 @@ def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[st
     ref_rates = _rates(ref, replay, seconds, B)
     fast_rate, ref_rate = float(np.median(fast_rates)), float(np.median(ref_rates))
 
-    import plants
-    plant = plants.make_plant("paper_machine")
-    policy = NumpyPolicy(fast.folded_actor(), Scaling.for_plant(plant, False))
+    # one output, one input, unclipped inputs (the values do not change the cost of a call)
+    sc = Scaling(np.zeros(ns), np.ones(ns), np.zeros(nu), np.ones(nu), ny=1, nd=0)
+    policy = NumpyPolicy(fold_policy(fast.actor_params(), cfg.bn_eps, sc), sc)
     y, ysp = np.array([3.0]), np.array([4.0])
     ns_ = np.empty(act_calls, dtype=np.int64)
     clock = time.perf_counter_ns

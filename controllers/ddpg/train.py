@@ -73,14 +73,13 @@ def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed:
 
 
 def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None = None, progress: bool = False,
-                  validate_every: int = 0, desc: str | None = None,
-                  on_validate: Any = None) -> dict[str, Any]:
+                  desc: str | None = None) -> dict[str, Any]:
     """Train ``agent`` for ``steps`` env steps (default ``cfg.train_steps``, warm-up included).
 
     Returns ``{"train_steps", "train_s", "updates", "episodes", "learning_curve": [...],
     "validation": [...]}``; each learning-curve entry is one episode: ``{"episode", "step"
     (env steps at its end), "return", "mean_abs_e" (mean over outputs and steps of |y − y_sp|),
-    "length", "warmup"}``; each validation entry (every ``validate_every`` steps after the warm-up)
+    "length", "warmup"}``; each validation entry (every ``cfg.validate_every`` steps after the warm-up)
     scores the deterministic actor on ``cfg.validate_episodes`` training episodes drawn with
     ``cfg.validate_seed`` (default: the held-out set, not the selection set).
 
@@ -95,7 +94,7 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         raise ValueError("select_every needs the fast implementation (the reference one has no state_dict)")
     env = _make_env(case, cfg, reward)
     sc = agent.scaling
-    ny, plant = sc.ny, env.case.plant
+    ny = sc.ny
     obs, _ = env.reset(seed=agent.env_seed)
     s = sc.obs(obs)
     agent.noise.reset()
@@ -138,11 +137,9 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
             ep_ret, ep_err, ep_len = 0.0, 0.0, 0
         if bar is not None and step % 500 == 0:
             bar.update(500)
-        if validate_every and step % validate_every == 0 and not warm:
+        if cfg.validate_every and step % cfg.validate_every == 0 and not warm:
             v = validate(agent, case, cfg, reward, episodes=cfg.validate_episodes, seed=cfg.validate_seed)
             v["step"] = step
-            if on_validate is not None:   # diagnostics hook: extra entries for this validation
-                v.update(on_validate(agent, step))
             vals.append(v)
         if cfg.select_every and step % cfg.select_every == 0 and not warm:
             best = _score_checkpoint(agent, case, cfg, reward, step, selection, best)
@@ -152,7 +149,6 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         best = _score_checkpoint(agent, case, cfg, reward, step, selection, best)   # the last networks compete too
     if bar is not None:
         bar.close()
-    del plant
     out = {"train_steps": step, "train_s": time.perf_counter() - t0, "updates": agent.updates,
            "episodes": len(curve), "learning_curve": curve, "validation": vals,
            "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered}
