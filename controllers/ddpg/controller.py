@@ -51,6 +51,18 @@ class DDPGController(Controller):
     learns_online = True
     color = "tab:red"
 
+    @staticmethod
+    def warm_up() -> None:
+        """Compile (or load) the numba kernels once, before the bench starts its workers."""
+        from .fast import warm_up_kernels
+        warm_up_kernels()
+
+    @staticmethod
+    def benchmark_training(seconds: float = 3.0) -> dict[str, float]:
+        """Gradient updates/s of the fast and the reference implementation (``bench perf``)."""
+        from .perf import benchmark_updates
+        return benchmark_updates(seconds=seconds)
+
     def __init__(self, case: Any, config: DDPGConfig | None = None) -> None:
         """``config`` is used as it is (``DDPGConfig.for_case`` resolves a profile's per-case
         values; ``None``: Table 1)."""
