@@ -1,6 +1,6 @@
 """Linear (OSQP) and nonlinear (CasADi) MPC: closed loop on every case, lmpc/nmpc agreement,
-bad input, solver failures and the shared design pieces (controllers/lmpc.py, nmpc.py,
-mpc_common.py, estimation.py)."""
+the verbs (prepare once, reset and act only after it), OSQP's public update path, bad input,
+solver failures and the shared design pieces (the package controllers/mpc/)."""
 from __future__ import annotations
 
 import functools
@@ -14,9 +14,8 @@ from bench.metrics import compute_metrics
 from bench.runner import run_closed_loop
 from controllers import make_controller
 from controllers.base import Measurement
-from controllers.estimation import DisturbanceEstimator
-from controllers.mpc_common import (MPCConfig, SteadyStateTarget, condensed_qp, design_mpc, qp_matrices,
-                                    robustly_stable, terminal_weight)
+from controllers.mpc import (DisturbanceEstimator, LinearMPC, MPCConfig, NonlinearMPC, SteadyStateTarget,
+                             condensed_qp, design_mpc, qp_matrices, robustly_stable, terminal_weight)
 
 CASES = ["siso", "mimo", "hvac", "plant_change"]
 MPCS = ["lmpc", "nmpc"]
@@ -93,15 +92,116 @@ def test_agreement_with_rate_bounds_and_sqpmethod() -> None:
     assert ml["offset_over_eps"] <= 1.0 and mn["offset_over_eps"] <= 1.0
 
 
+# --- the verbs ---------------------------------------------------------------------------------
+
+def test_class_attributes() -> None:
+    assert (LinearMPC.name, LinearMPC.color, NonlinearMPC.name, NonlinearMPC.color) == \
+        ("lmpc", "tab:green", "nmpc", "tab:purple")
+    for cls in (LinearMPC, NonlinearMPC):
+        assert cls.deterministic and not cls.learns_online
+
+
+@pytest.mark.parametrize("name", MPCS)
+def test_prepare_is_idempotent(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The second prepare() returns the first record without designing or building again."""
+    import controllers.mpc.controller as mpc_controller
+    calls = []
+    design = mpc_controller.design_mpc
+
+    def counting(*args):
+        calls.append(1)
+        return design(*args)
+    monkeypatch.setattr(mpc_controller, "design_mpc", counting)
+    ctl = make_controller(name, "siso")
+    info = ctl.prepare()
+    solver, target = ctl._solver, ctl._target
+    assert ctl.prepare() is info
+    assert len(calls) == 1 and ctl._solver is solver and ctl._target is target
+
+
+@pytest.mark.parametrize("name", MPCS)
+def test_reset_and_act_before_prepare_raise(name: str) -> None:
+    case = plants.make_case("siso")
+    ctl = make_controller(name, case)
+    x = np.array(case.x0)
+    m = Measurement(0, case.plant.output(x), case.setpoints[0], case.d[0], x)
+    cls = type(ctl).__name__
+    with pytest.raises(RuntimeError, match=rf"{cls}\.prepare\(\) must run before reset\(\)/act\(\)"):
+        ctl.reset()
+    with pytest.raises(RuntimeError, match=rf"{cls}\.prepare\(\) must run before"):
+        ctl.act(m)
+    assert ctl._solver is None    # neither designed lazily
+
+
+def test_reset_clears_the_run_state_only() -> None:
+    """Two runs of one prepared controller are identical (warm start, estimator, target, fallback
+    plan and OSQP's last bounds are run state), and reset() does not design again."""
+    case = plants.make_case("siso")
+    ctl = make_controller("lmpc", case)
+    ctl.prepare()
+    solver = ctl._solver
+    first, second = run_closed_loop(case, ctl), run_closed_loop(case, ctl)
+    assert np.array_equal(first.u_raw, second.u_raw) and first.stats == second.stats
+    assert ctl._solver is solver
+
+
+def test_lmpc_solves_through_the_public_osqp_update_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """At every checked step the warm-started solver, updated through ``osqp.OSQP.update`` (q every
+    step; l and u only when they changed), returns what a fresh OSQP solver set up with that step's
+    QP returns — and not what the previous step's QP gives (so the update reaches the solver)."""
+    import osqp
+    import scipy.sparse as sp
+    case = plants.make_case("siso")          # setpoint steps at 100, 200, 300
+    ctl = make_controller("lmpc", case)
+    ctl.prepare()
+    solver = ctl._solver
+    sent: dict[str, np.ndarray] = {}
+    kinds: list[tuple[str, ...]] = []
+    steps: list[tuple[dict[str, np.ndarray], np.ndarray]] = []
+    update, solve = solver.update, solver.solve
+
+    def spy_update(**kw):
+        kinds.append(tuple(sorted(kw)))
+        sent.update({k: np.array(v) for k, v in kw.items()})
+        return update(**kw)
+
+    def spy_solve(**kw):
+        res = solve(**kw)
+        steps.append((dict(sent), np.array(res.x)))
+        return res
+    monkeypatch.setattr(solver, "update", spy_update)
+    monkeypatch.setattr(solver, "solve", spy_solve)
+    run_closed_loop(case, ctl)
+    assert len(steps) == case.n_steps
+    checked = (0, 1, 100, 101, 102, 200, 201, 300, 301)
+    assert {kinds[t] for t in checked} == {("l", "q", "u"), ("q",)}   # both update paths are exercised
+    W = ctl.design
+    H = qp_matrices(W.qp, W.Q, W.R, W.S, W.P)[0]
+    P, A = sp.triu(sp.csc_matrix(H), format="csc"), sp.identity(H.shape[0], format="csc")
+
+    def fresh(v: dict[str, np.ndarray]) -> np.ndarray:
+        f = osqp.OSQP()
+        f.setup(P, v["q"], A, v["l"], v["u"], verbose=False, eps_abs=1e-10, eps_rel=1e-10, polishing=False,
+                max_iter=100000)
+        return f.solve(raise_error=False).x
+
+    for t in checked:
+        qp, x = steps[t]
+        assert np.allclose(x, fresh(qp), rtol=0.0, atol=1e-3), t
+        if t in (100, 101, 200, 300):              # the QP changed: the previous one's answer is far off
+            assert np.max(np.abs(x - fresh(steps[t - 1][0]))) > 1.0, t
+
+
 # --- bad input and failures ------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", MPCS)
 def test_nan_measurement_raises(name: str) -> None:
     case = plants.make_case("hvac")
     ctl = make_controller(name, case, horizon=20)
+    ctl.prepare()
     x = np.array(case.x0)
     good = Measurement(0, case.plant.output(x), np.array([30.0]), case.d[0], x)
-    ctl.act(good)   # builds lazily (no prepare() call)
+    ctl.act(good)
     for bad in (good._replace(y=np.array([np.nan])), good._replace(y_sp=np.array([np.inf])),
                 good._replace(d=np.array([0.75, np.nan, 7.0])), good._replace(x=np.array([np.nan, 30.0]))):
         with pytest.raises(ValueError, match="NaN"):
@@ -124,11 +224,12 @@ def test_every_solve_failing_is_counted_and_the_run_completes(name: str, monkeyp
     warm-started step at steady state converges in one ADMM iteration."""
     case = plants.make_case("siso")
     if name == "lmpc":
-        import controllers.lmpc
-        monkeypatch.setattr(controllers.lmpc, "_OK", ())
+        import controllers.mpc.lmpc
+        monkeypatch.setattr(controllers.mpc.lmpc, "_OK", ())
         ctl = make_controller(name, case)
     else:
         ctl = make_controller(name, case, max_iter=0)
+    ctl.prepare()
     traj = run_closed_loop(case, ctl)
     assert traj.stats["solve_failures"] == traj.stats["solves"] == case.n_steps
     M = compute_metrics(traj)
@@ -140,7 +241,9 @@ def test_every_solve_failing_is_counted_and_the_run_completes(name: str, monkeyp
 
 def test_osqp_iteration_limit_is_a_counted_failure() -> None:
     case = plants.make_case("siso")
-    traj = run_closed_loop(case, make_controller("lmpc", case, max_iter=1, check_termination=1))
+    ctl = make_controller("lmpc", case, max_iter=1, check_termination=1)
+    ctl.prepare()
+    traj = run_closed_loop(case, ctl)
     assert 0 < traj.stats["solve_failures"] < traj.stats["solves"] == case.n_steps
     assert compute_metrics(traj)["bound_violations"] == 0
 
@@ -157,10 +260,10 @@ def test_failed_solve_holds_the_shifted_plan(name: str) -> None:
     if name == "lmpc":
         solve = ctl._solve
 
-        def patched(q, l, u, us):
-            if ctl._solves in fail:
-                return False, None
-            return solve(q, l, u, us)
+        def patched(*args):
+            if ctl._solves - 1 in fail:
+                return None
+            return solve(*args)
         ctl._solve = patched
     else:
         solver = ctl._solver
@@ -276,7 +379,9 @@ def test_gain_error_with_saturation_on_tuning_steps(case_name: str) -> None:
     for k in (0.5, 2.0):
         case = dataclasses.replace(base, segments=segs, d=np.zeros((segs[-1].stop + 1, 0)),
                                    events=(PlantChange(0, k),))
-        M = compute_metrics(run_closed_loop(case, make_controller("lmpc", case)))
+        ctl = make_controller("lmpc", case)
+        ctl.prepare()
+        M = compute_metrics(run_closed_loop(case, ctl))
         assert M["offset_over_eps"] <= 1.0 and M["unsettled_steps"] == 0, (k, M)
 
 

@@ -27,7 +27,7 @@ horizon::
 
 Offset-free property (Muske & Badgwell 2002; Pannocchia & Rawlings 2003): at a closed-loop steady
 state ``e`` is constant, so ``ŵ = e`` and the model plus ŵ reproduces the plant's steady state; the
-target ``(x_s, u_s)`` computed with ŵ (:class:`controllers.mpc_common.SteadyStateTarget`) then puts
+target ``(x_s, u_s)`` computed with ŵ (:class:`controllers.mpc.target.SteadyStateTarget`) then puts
 the true output on the setpoint — whatever the model error (the doubled gain of ``plant_change``,
 the linearisation error on hvac).
 
