@@ -197,3 +197,53 @@ def _umask() -> int:
     m = os.umask(0)
     os.umask(m)
     return m
+
+
+# --- checkpoints ---------------------------------------------------------------------------------
+
+DDPG_QUICK = dict(profile="quick", seed=0, warmup_steps=100, train_steps=300)
+
+
+def _trained_checkpoint(tmp_path: Path) -> Path:
+    path = tmp_path / "agent.pt"
+    controllers.make_controller("ddpg", "siso", save_checkpoint=str(path), **DDPG_QUICK).prepare()
+    return path
+
+
+def test_checkpoint_with_altered_weights_is_refused(tmp_path):
+    import torch
+    path = _trained_checkpoint(tmp_path)
+    payload = torch.load(path, weights_only=True)
+    theta = payload["agent"]["learner"]["theta"]
+    theta.view(-1)[0] += 1e-3                   # the stored weights change, their hash does not
+    torch.save(payload, path)
+    with pytest.raises(ValueError, match="do not match their content hash"):
+        controllers.make_controller("ddpg", "siso", checkpoint=str(path), **DDPG_QUICK).prepare()
+
+
+def test_checkpoint_with_flipped_bytes_is_refused(tmp_path):
+    import zipfile
+    path = _trained_checkpoint(tmp_path)
+    with zipfile.ZipFile(path) as z:
+        big = max(z.infolist(), key=lambda i: i.file_size)
+        offset = big.header_offset + 30 + len(big.filename.encode()) + len(big.extra) + big.file_size // 2
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="corrupt"):
+        controllers.make_controller("ddpg", "siso", checkpoint=str(path), **DDPG_QUICK).prepare()
+
+
+def test_bad_cache_entry_is_set_aside_and_retrained_once(tmp_path, capsys):
+    cache = tmp_path / "cache"
+    first = controllers.make_controller("ddpg", "siso", cache_dir=str(cache), **DDPG_QUICK)
+    rec = first.prepare()
+    (entry,) = cache.glob("*.pt")
+    entry.write_bytes(entry.read_bytes()[:1000])          # truncated, e.g. a full disk
+    again = controllers.make_controller("ddpg", "siso", cache_dir=str(cache), **DDPG_QUICK)
+    rec2 = again.prepare()
+    assert "cache_invalid" in rec2 and "moved to" in capsys.readouterr().err
+    assert rec2["learning_curve"] == rec["learning_curve"]     # retrained, the same agent
+    assert len(list(cache.glob("*.invalid.*"))) == 1 and entry.is_file()
+    third = controllers.make_controller("ddpg", "siso", cache_dir=str(cache), **DDPG_QUICK).prepare()
+    assert "loaded_checkpoint" in third and "cache_invalid" not in third

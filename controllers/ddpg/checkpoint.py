@@ -1,11 +1,14 @@
 """Checkpoints: ``torch.save`` of the agent's state dicts, the configuration and the case name.
 
-Written atomically (temporary file, then rename).  Loading checks the format, the case and the
-network/state sizes, and raises ``ValueError`` with a clear message for a corrupt, foreign or
-mismatched file (never a bare unpickling error).
+Written atomically (temporary file, then rename).  A checkpoint carries the SHA-256 of its agent
+state (every tensor and array, in a fixed order), so flipped bytes inside the stored weights are
+found on loading.  Loading checks the format, the content hash, the case and the network/state
+sizes, and raises ``ValueError`` with a clear message for a corrupt, foreign or mismatched file
+(never a bare unpickling error).
 """
 from __future__ import annotations
 
+import hashlib
 import os
 from typing import Any
 
@@ -13,10 +16,42 @@ import numpy as np
 
 import torch
 
-__all__ = ["save_checkpoint", "load_checkpoint", "FORMAT", "VERSION"]
+__all__ = ["save_checkpoint", "load_checkpoint", "content_hash", "FORMAT", "VERSION"]
 
 FORMAT = "drlpc-ddpg-checkpoint"
-VERSION = 1
+VERSION = 2   # 2: with the content hash of the agent state
+
+
+def content_hash(obj: Any) -> str:
+    """SHA-256 of a nested state (dicts by sorted key, sequences in order; tensors and arrays by
+    dtype, shape and bytes; other leaves by ``repr``)."""
+    h = hashlib.sha256()
+
+    def walk(o: Any) -> None:
+        if isinstance(o, dict):
+            h.update(b"{")
+            for k in sorted(o, key=str):
+                h.update(repr(k).encode())
+                walk(o[k])
+            h.update(b"}")
+        elif isinstance(o, (list, tuple)):
+            h.update(b"[")
+            for v in o:
+                walk(v)
+            h.update(b"]")
+        elif isinstance(o, torch.Tensor):
+            t = o.detach().cpu().contiguous()
+            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        elif isinstance(o, np.ndarray):
+            a = np.ascontiguousarray(o)
+            h.update(f"A{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+        else:
+            h.update(repr(o).encode())
+
+    walk(obj)
+    return h.hexdigest()
 
 
 def save_checkpoint(path: str, *, agent_state: dict, config: dict, case: str, scaling: dict,
@@ -24,7 +59,8 @@ def save_checkpoint(path: str, *, agent_state: dict, config: dict, case: str, sc
     """Write ``agent_state`` (networks, Adam, replay), the configuration, the case trained on,
     the scaling and the training record (``info``, ``learning_curve``) to ``path``."""
     payload = {"format": FORMAT, "version": VERSION, "case": case, "config": config, "scaling": scaling,
-               "agent": agent_state, "info": info or {}, "learning_curve": learning_curve or []}
+               "agent": agent_state, "agent_sha256": content_hash(agent_state), "info": info or {},
+               "learning_curve": learning_curve or []}
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     tmp = f"{path}.tmp.{os.getpid()}"
@@ -47,6 +83,8 @@ def load_checkpoint(path: str, *, case: str, ns: int, nu: int, hidden: tuple[int
         raise ValueError(f"{path!r} is not a DDPG checkpoint of this benchmark (format {FORMAT!r})")
     if payload.get("version") != VERSION:
         raise ValueError(f"DDPG checkpoint {path!r} has version {payload.get('version')!r}, expected {VERSION}")
+    if payload.get("agent_sha256") != content_hash(payload.get("agent")):
+        raise ValueError(f"DDPG checkpoint {path!r} is corrupt: its weights do not match their content hash")
     if payload.get("case") != case:
         raise ValueError(f"DDPG checkpoint {path!r} was trained on case {payload.get('case')!r}, not {case!r}")
     cfg = payload.get("config", {})

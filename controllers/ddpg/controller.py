@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import os
+import sys
 import time
 from typing import Any
 
@@ -105,14 +106,22 @@ class DDPGController(Controller):
         if cfg.cache_dir and not (self.online and cfg.variant == "online"):
             cached = os.path.join(cfg.cache_dir, cfg.training_key(train_case, steps) + ".pt")
         checkpoint = cfg.checkpoint or (cached if cached and os.path.isfile(cached) else None)
+        payload = None
         if checkpoint:
-            payload = load_checkpoint(checkpoint, case=train_case, ns=self.scaling.ns,
-                                      nu=self.scaling.nu, hidden=tuple(cfg.hidden), state_error=self.scaling.error,
-                                      action_map=self.scaling.M)
             try:
-                agent.load_state_dict(payload["agent"])
-            except (KeyError, TypeError) as exc:
-                raise ValueError(f"DDPG checkpoint {checkpoint!r} is incomplete: missing {exc}") from exc
+                payload = self._load(agent, checkpoint, train_case)
+            except ValueError as exc:
+                if checkpoint != cached or cfg.checkpoint:
+                    raise   # the user's own checkpoint: a clear error
+                # a bad entry of the run's agent cache: set it aside and train again (never fatal)
+                aside = f"{cached}.invalid.{time.strftime('%Y%m%dT%H%M%S')}.{os.getpid()}"
+                os.replace(cached, aside)
+                print(f"ddpg[{self.case.name} seed {cfg.seed}]: cached agent unusable ({exc}); moved to {aside}, "
+                      "training again", file=sys.stderr)
+                info["cache_invalid"] = str(exc)
+                agent = DDPGAgent(self.scaling, cfg)
+                checkpoint = None
+        if payload is not None:
             result = dict(payload.get("info", {}))
             result["learning_curve"] = payload.get("learning_curve", [])
             result["loaded_checkpoint"] = checkpoint
@@ -139,6 +148,17 @@ class DDPGController(Controller):
         self.train_info = {**info, **result}
         self.agent = agent
         return self.train_info
+
+    def _load(self, agent: DDPGAgent, path: str, train_case: str) -> dict[str, Any]:
+        """Validate and load a checkpoint into ``agent`` (``ValueError`` with the reason)."""
+        cfg = self.config
+        payload = load_checkpoint(path, case=train_case, ns=self.scaling.ns, nu=self.scaling.nu,
+                                  hidden=tuple(cfg.hidden), state_error=self.scaling.error, action_map=self.scaling.M)
+        try:
+            agent.load_state_dict(payload["agent"])
+        except (KeyError, TypeError, RuntimeError) as exc:
+            raise ValueError(f"DDPG checkpoint {path!r} is incomplete or does not fit: {exc}") from exc
+        return payload
 
     def _train_case_name(self) -> str:
         """The case the agent is trained offline on (and its checkpoints are named by)."""
