@@ -181,7 +181,8 @@ def _read_baseline(path: Path) -> "Any":
         raise UsageError(f"baseline {path} holds no metrics (header only)")
     for col, kind in (("seed", "an integer"), ("value", "a number")):
         num = pd.to_numeric(base[col], errors="coerce")
-        bad = num.isna() & ~base[col].astype(str).str.strip().str.lower().isin(["nan"] if col == "value" else [])
+        missing = base[col].isna() | base[col].map(lambda v: isinstance(v, str) and v.strip().lower() == "nan")
+        bad = num.isna() & (~missing if col == "value" else True)
         if col == "seed":
             bad |= num.notna() & (num != num.round())
         if bad.any():

@@ -5,6 +5,7 @@ the bench's mechanics in seconds; the real controllers are run end to end in tes
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -125,17 +126,22 @@ def test_report_and_paper_are_written(run_dir, tmp_path):
     text = (run_dir / "summary.md").read_text()
     assert "## siso" in text and "## Plant change" in text and "## Compute cost" in text
     for f in ("siso_response.png", "mimo_response.png", "hvac_response.png", "plant_change_response.png",
-              "ddpg_learning_curves.png", "act_time.png", "iae_norm.png"):
+              "plant_change_zoom.png", "learning_curves.png", "act_time.png", "iae_norm.png"):
         assert (run_dir / "figures" / f).stat().st_size > 5000, f
-    assert main(["paper", str(run_dir), "--out", str(tmp_path / "paper")]) == 0
-    paper = (tmp_path / "paper" / "README.md").read_text()
+    out = tmp_path / "paper"
+    assert main(["paper", str(run_dir), "--out", str(out)]) == 0
+    paper = (out / "README.md").read_text()
     assert "7.1 Model" in paper and "7.5 Optimisation" in paper and "≈ 2700 s" in paper
-    assert (tmp_path / "paper" / "figures" / "siso_response.png").exists()
+    # the report links the run's figures (relative to itself), it does not copy them
+    assert not (out / "figures").exists()
+    links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", paper)
+    assert links and all((out / link).resolve().is_file() for link in links), links
+    assert any(link.endswith("siso_response.png") for link in links)
     # a second run reported as "the paper's settings" (here the same folder stands in for it)
     assert main(["paper", str(run_dir), "--out", str(tmp_path / "p2"), "--paper-run", str(run_dir)]) == 0
     p2 = (tmp_path / "p2" / "README.md").read_text()
     assert "With the paper's settings (Table 1 exactly)" in p2 and "| Case 2, distillation column" in p2
-    assert (tmp_path / "p2" / "figures" / "paper_settings_learning_curves.png").exists()
+    assert "learning curves with Table 1 settings" in p2
 
 
 def test_failed_cell_is_reported_not_lost(tmp_path, monkeypatch, fake_registry):
@@ -151,3 +157,17 @@ def test_failed_cell_is_reported_not_lost(tmp_path, monkeypatch, fake_registry):
     assert res["failed"] == ["mimo__pid__seed0"] and res["ran"] == 1
     assert "solver exploded" in (tmp_path / "r" / "errors" / "mimo__pid__seed0.txt").read_text()
     assert (tmp_path / "r" / "cells" / "siso__pid__seed0.json").exists()
+
+
+@pytest.mark.parametrize("edit, why", [
+    (lambda df: df.assign(seed=df.seed.astype(object).where(df.index != 3, "x")), "seed 'x' is not an integer"),
+    (lambda df: df.assign(value=df.value.astype(object).where(df.index != 5, "abc")), "value 'abc' is not a number"),
+    (lambda df: df.iloc[0:0], "holds no metrics"),
+])
+def test_check_refuses_a_broken_baseline_in_one_line(run_dir, tmp_path, capsys, edit, why):
+    bad = tmp_path / "bad.csv"
+    edit(pd.read_csv(run_dir / "metrics.csv")).to_csv(bad, index=False)
+    capsys.readouterr()
+    assert main(["check", str(run_dir), "--baseline", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert why in err and len(err.splitlines()) == 1
