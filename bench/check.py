@@ -19,7 +19,8 @@ from .profiles import controller_entry
 
 __all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "DEFAULT_BASELINE"]
 
-DEFAULT_BASELINE = Path("results/baseline/metrics.csv")
+#: the committed baseline (relative to the project, not to the working directory)
+DEFAULT_BASELINE = Path(__file__).resolve().parents[1] / "results" / "baseline" / "metrics.csv"
 
 
 @dataclass(frozen=True)

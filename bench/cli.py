@@ -197,11 +197,11 @@ def cmd_check(a: argparse.Namespace) -> int:
 
     import pandas as pd
     from .check import DEFAULT_BASELINE, compare
+    if a.jobs is not None and a.jobs < 1:
+        raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
     baseline = Path(a.baseline) if a.baseline else DEFAULT_BASELINE
     if not baseline.is_file():
         raise UsageError(f"baseline {baseline} not found")
-    if a.jobs is not None and a.jobs < 1:
-        raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
     base = _read_baseline(baseline)
     scratch = None
     try:

@@ -41,11 +41,11 @@ def make_controller(name: str, case: Any, **config: Any) -> Controller:
     if unknown:
         raise ValueError(f"unknown option(s) {sorted(unknown)} for controller {name!r}; allowed: {sorted(fields)}")
     for_case = getattr(cfg_cls, "for_case", None)
-    try:
+    try:  # a value of the wrong type (e.g. a string or an int beyond the float range) is a usage error
         cfg = for_case(case, **options) if for_case is not None else cfg_cls(**options)
-    except TypeError as exc:
-        raise ValueError(f"controller {name!r}: bad option value ({exc})") from None
-    return cls(case, cfg)
+        return cls(case, cfg)
+    except (TypeError, OverflowError) as exc:
+        raise ValueError(f"controller {name!r}: bad option value in {options} ({exc})") from None
 
 
 __all__ = ["Controller", "Measurement", "REGISTRY", "ControllerEntry", "make_controller", "controller_class",

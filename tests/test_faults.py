@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -247,3 +248,85 @@ def test_bad_cache_entry_is_set_aside_and_retrained_once(tmp_path, capsys):
     assert len(list(cache.glob("*.invalid.*"))) == 1 and entry.is_file()
     third = controllers.make_controller("ddpg", "siso", cache_dir=str(cache), **DDPG_QUICK).prepare()
     assert "loaded_checkpoint" in third and "cache_invalid" not in third
+
+
+# --- bad input: one line, exit 2 (issue 13 items 6, 7, 10) ----------------------------------------
+
+@pytest.mark.parametrize("argv, why", [
+    (["perf", "--ddpg-seconds", "nan"], "--ddpg-seconds"),
+    (["perf", "--ddpg-seconds", "-1"], "--ddpg-seconds"),
+    (["run", "--case", "siso", "--controller", "ddpg_pretrained", "--quiet"], "no cells to run"),
+    (["run", "--case", "siso", "--out", "", "--quiet"], "--out must name a folder"),
+    (["check", "--jobs", "-3"], "--jobs must be ≥ 1"),
+])
+def test_cli_mistakes_are_one_line_exit_2(argv, why, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)   # nothing may be written here
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert why in err and len(err.splitlines()) == 1, err
+    assert not list(tmp_path.iterdir())
+
+
+def test_repeated_selection_runs_each_cell_once(fake_run):
+    from bench.experiment import plan_cells
+    from bench.profiles import get_profile
+    cells = plan_cells(get_profile("quick"), ["siso", "siso"], ["pid", "pid", "lmpc"])
+    assert [c.id for c in cells] == ["siso__pid__seed0", "siso__lmpc__seed0"]
+
+
+def test_check_without_a_run_folder_leaves_no_scratch_folder(fake_run, tmp_path, monkeypatch):
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    main(["check", "--baseline", str(fake_run / "metrics.csv")])
+    assert not list((tmp_path / "tmp").iterdir())
+
+
+def test_env_step_after_the_end_and_before_reset():
+    import plants
+    env = plants.ProcessControlEnv("siso", max_steps=2)
+    with pytest.raises(ValueError, match="before reset"):
+        env.step([1.0])
+    env.reset(seed=0)
+    env.step([1.0])
+    env.step([1.0])
+    with pytest.raises(ValueError, match="after the episode ended"):
+        env.step([1.0])
+
+
+@pytest.mark.parametrize("u", ["5", b"5", 1 + 2j, [True], [None], np.array(["1.0"])])
+def test_check_action_refuses_what_is_not_a_real_number(u):
+    import plants
+    with pytest.raises(ValueError, match="must be real numbers"):
+        plants.make_plant("paper_machine").check_action(u)
+
+
+@pytest.mark.parametrize("option", [dict(noise_sigma=float("nan")), dict(actor_lr=float("inf")),
+                                    dict(max_train_seconds=-1), dict(batch_size="32"), dict(tau=None)])
+def test_ddpg_options_are_validated(option):
+    with pytest.raises(ValueError, match=next(iter(option))):
+        controllers.make_controller("ddpg", "siso", **option)
+
+
+@pytest.mark.parametrize("name, option", [("pid", dict(ms_max="big")), ("lmpc", dict(horizon=2.5)),
+                                          ("lmpc", dict(q_weight=10**400)), ("nmpc", dict(tol="x"))])
+def test_wrong_option_types_are_value_errors(name, option):
+    with pytest.raises(ValueError):
+        controllers.make_controller(name, "siso", **option)
+
+
+@pytest.mark.parametrize("name", ["pid", "lmpc"])
+def test_absurd_measurements_are_refused_and_do_not_poison_the_state(name):
+    import plants
+    from controllers.base import Measurement
+    case = plants.make_case("siso")
+    ctrl = controllers.make_controller(name, case)
+    ctrl.prepare()
+    ctrl.reset()
+    good = Measurement(0, np.array([1.0]), np.array([2.0]), np.zeros(0), np.array([1.0]))
+    ctrl.act(good)
+    for big in (1e307, -1e307):
+        bad = good._replace(y=np.array([big]), x=np.array([big]))
+        with pytest.raises(ValueError, match="beyond"):
+            ctrl.act(bad)
+    assert np.all(np.isfinite(ctrl.act(good)))

@@ -14,6 +14,7 @@ Reinforcement Learning").  Every value the paper does not give is marked "ours".
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -150,7 +151,44 @@ class DDPGConfig:
         name = case if isinstance(case, str) else case.name
         return cls(profile, **{**CASE_PROFILES.get(profile, {}).get(name, {}), **overrides})
 
+    def _check_types(self) -> None:
+        """Every field has the type its annotation names, and every number is finite (a NaN or
+        inf learning rate, σ or time budget is refused here, with the field's name)."""
+        for f in dataclasses.fields(self):
+            v, kinds = getattr(self, f.name), str(f.type).replace(" ", "").split("|")
+            if v is None and "None" in kinds:
+                continue
+            if "float" in kinds:
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                want = "a finite number"
+            elif "int" in kinds:
+                ok, want = isinstance(v, int) and not isinstance(v, bool), "an integer"
+            elif "bool" in kinds:
+                ok, want = isinstance(v, bool), "True or False"
+            elif "str" in kinds:
+                ok, want = isinstance(v, str), "a string"
+            else:  # hidden: two layer sizes
+                ok = isinstance(v, (tuple, list)) and all(isinstance(h, int) and not isinstance(h, bool) for h in v)
+                want = "a pair of integers"
+            if not ok:
+                raise ValueError(f"{f.name} must be {want}{' or None' if 'None' in kinds else ''}, got {v!r}")
+
     def _validate(self) -> None:
+        self._check_types()
+        for k in ("actor_weight_decay", "critic_weight_decay", "filter_tol", "final_init"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"{k} must be ≥ 0, got {getattr(self, k)!r}")
+        if not 0 < self.bn_momentum <= 1 or not 0 <= self.adam_beta1 < 1 or not 0 <= self.adam_beta2 < 1:
+            raise ValueError("need 0 < bn_momentum ≤ 1 and 0 ≤ adam_beta1, adam_beta2 < 1, got "
+                             f"{self.bn_momentum}, {self.adam_beta1}, {self.adam_beta2}")
+        if self.max_train_seconds is not None and self.max_train_seconds <= 0:
+            raise ValueError(f"max_train_seconds must be > 0 or None, got {self.max_train_seconds!r}")
+        if self.online_noise_sigma is not None and self.online_noise_sigma < 0:
+            raise ValueError(f"online_noise_sigma must be ≥ 0 or None, got {self.online_noise_sigma!r}")
+        for k in ("episode_steps", "hold_steps", "pretrain_steps"):
+            v = getattr(self, k)
+            if v is not None and v < 1:
+                raise ValueError(f"{k} must be ≥ 1 or None, got {v!r}")
         if self.variant not in ("online", "pretrained"):
             raise ValueError(f"variant={self.variant!r} is unknown; allowed: ['online', 'pretrained']")
         if self.action_basis not in ("box", "svd"):
