@@ -123,7 +123,7 @@ def test_fast_update_is_bitwise_independent_of_memory_layout():
 
 _COLD_WARM = """
 import hashlib
-from controllers.ddpg.controller import setup_torch
+from controllers.ddpg.networks import setup_torch
 setup_torch()
 import plants
 from controllers import make_controller

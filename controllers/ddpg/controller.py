@@ -30,16 +30,11 @@ from ..base import Controller, Measurement, check_measurement
 from .agent import DDPGAgent, LearningSwitch, Scaling
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import DDPGConfig, changes_from_table1
+from .networks import setup_torch
 from .train import train_offline
 
-__all__ = ["DDPGController", "setup_torch"]
+__all__ = ["DDPGController"]
 
-
-def setup_torch() -> None:
-    """One thread (the benchmark's budget) and no denormal floats (they made the products ≈ 8×
-    slower as training proceeds)."""
-    torch.set_num_threads(1)
-    torch.set_flush_denormal(True)
 
 
 class DDPGController(Controller):

@@ -44,7 +44,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["Actor", "Critic", "batch_norm", "invert_gradients", "init_networks", "soft_update_",
+__all__ = ["Actor", "Critic", "setup_torch", "batch_norm", "invert_gradients", "init_networks", "soft_update_",
            "ReferenceDDPG", "Batch", "fold_policy"]
 
 
@@ -234,3 +234,9 @@ def fold_policy(actor: Mapping[str, torch.Tensor], bn_eps: float, scaling) -> li
         h2 = W3.shape[0] - 1
         out.append(((W3[:h2] @ M.T).numpy(), (um + M @ W3[h2]).numpy()))   # u = u_mid + M·z
         return out
+
+def setup_torch() -> None:
+    """One thread (the benchmark's budget) and no denormal floats (they made the products ≈ 8×
+    slower as training proceeds)."""
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)

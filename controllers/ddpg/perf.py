@@ -21,7 +21,7 @@ import torch
 from .agent import NumpyPolicy, Scaling
 from .config import DDPGConfig
 from .fast import FastDDPG
-from .networks import ReferenceDDPG, fold_policy
+from .networks import ReferenceDDPG, fold_policy, setup_torch
 from .replay import ReplayMemory
 
 __all__ = ["benchmark_updates"]
@@ -50,7 +50,6 @@ def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[st
     """Updates per second of the fast and the reference (autograd) implementation — the median
     of five windows over ``seconds`` of each, and the fast one's slowest and fastest window —
     and the median wall time of the numpy policy's action call in µs."""
-    from .controller import setup_torch
     setup_torch()
     cfg = DDPGConfig("paper")
     ns, nu, B = 2, 1, cfg.batch_size
