@@ -76,7 +76,7 @@ def _verdict(df: pd.DataFrame, case: Any) -> str:
 
 
 def _claims_table(df: pd.DataFrame) -> str:
-    rows = [f"| case | the paper | {PAPER_AGENT} here | best classical here (IAE norm) | {PAPER_AGENT} IAE norm |",
+    rows = [f"| case | the paper | DDPG (`{PAPER_AGENT}`) here | best classical here (IAE norm) | DDPG IAE norm |",
             "|---|---|---|---|---|"]
     for case in _paper_cases():
         title, claim = case.paper
@@ -149,7 +149,7 @@ def _paper_settings_section(paper_run: Path, out: Path) -> list[str]:
     """DDPG with Table 1 exactly (a run of profile ``paper``): per case the verdict, and its curves."""
     df = pd.read_csv(paper_run / "metrics.csv")
     cfg = read_json(paper_run / "config.json")
-    rows = [f"| case | {PAPER_AGENT}, Table 1 settings | IAE norm | training steps | training s |",
+    rows = [f"| case | DDPG (`{PAPER_AGENT}`), Table 1 settings | IAE norm | training steps | training s |",
             "|---|---|---|---|---|"]
     for case in _paper_cases():
         name = case.name
@@ -162,7 +162,7 @@ def _paper_settings_section(paper_run: Path, out: Path) -> list[str]:
                     f"{_val(df, name, PAPER_AGENT, 'train_steps'):.0f} | {_val(df, name, PAPER_AGENT, 'train_s'):.0f} |")
     seeds = sorted({int(s) for s in df.seed.unique()})
     lines = ["## With the paper's settings (Table 1 exactly)", "",
-             f"From `{paper_run}` (profile `{cfg.get('profile')}`, {PAPER_AGENT} only, seeds {seeds}); the table "
+             f"From `{paper_run}` (profile `{cfg.get('profile')}`, DDPG only, seeds {seeds}); the table "
              "above uses the `standard` profile, whose changes from Table 1 are listed in each cell's "
              "`changes_from_table1` and in `paper/decisions.md`.", "",
              "\n".join(rows), ""]
