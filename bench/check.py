@@ -17,7 +17,7 @@ import pandas as pd
 
 from .profiles import controller_entry
 
-__all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "DEFAULT_BASELINE"]
+__all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "DEFAULT_BASELINE", "with_scenario"]
 
 #: the committed baseline (relative to the project, not to the working directory)
 DEFAULT_BASELINE = Path(__file__).resolve().parents[1] / "results" / "baseline" / "metrics.csv"
@@ -62,9 +62,18 @@ def tolerance_for(controller: str, metric: str) -> Tolerance | None:
     return None  # pragma: no cover (the "*" row matches everything)
 
 
+def with_scenario(df: pd.DataFrame) -> pd.DataFrame:
+    """A metrics table with the ``scenario`` column (tables written before the stress suite have
+    none: their rows are the nominal scenario)."""
+    if "scenario" in df.columns:
+        return df
+    return df.assign(scenario="nominal")[["case", "scenario", "controller", "seed", "metric", "value"]]
+
+
 @dataclass(frozen=True)
 class Failure:
     case: str
+    scenario: str
     controller: str
     seed: int
     metric: str
@@ -73,20 +82,22 @@ class Failure:
     why: str
 
     def __str__(self) -> str:
-        return (f"{self.case}/{self.controller}/seed{self.seed} {self.metric}: "
+        where = self.case if self.scenario == "nominal" else f"{self.case}@{self.scenario}"
+        return (f"{where}/{self.controller}/seed{self.seed} {self.metric}: "
                 f"{self.why} (run {self.value!r}, baseline {self.reference!r})")
 
 
 def compare(run: pd.DataFrame, baseline: pd.DataFrame) -> list[Failure]:
     """Every checked metric of the baseline must be present in the run and within tolerance;
     cells absent from the run are reported once each."""
-    key = ["case", "controller", "seed", "metric"]
+    run, baseline = with_scenario(run), with_scenario(baseline)
+    key = ["case", "scenario", "controller", "seed", "metric"]
     merged = baseline.merge(run, on=key, how="left", suffixes=("_base", "_run"))
-    run_cells = set(map(tuple, run[["case", "controller", "seed"]].drop_duplicates().values.tolist()))
+    run_cells = set(map(tuple, run[["case", "scenario", "controller", "seed"]].drop_duplicates().values.tolist()))
     failures: list[Failure] = []
     missing_cells: set[tuple] = set()
     for r in merged.itertuples(index=False):
-        cell = (r.case, r.controller, int(r.seed))
+        cell = (r.case, r.scenario, r.controller, int(r.seed))
         tol = tolerance_for(r.controller, r.metric)
         if tol is None:
             continue

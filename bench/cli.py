@@ -34,7 +34,13 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run cells (case × controller × seed) into a run folder",
                        description="Run the benchmark, or part of it, into a run folder; resumes: finished "
                                    "cells in --out are skipped. Writes metrics.csv, summary.md, figures/.")
-    r.add_argument("--all", action="store_true", help="every controller on every case")
+    r.add_argument("--all", action="store_true", help="every controller on every case (= --suite nominal)")
+    r.add_argument("--suite", choices=["nominal", "stress", "drl", "all"], default=None,
+                   help="nominal: every controller on every case; stress: the same on every scenario of "
+                        "`python -m bench scenarios`; drl: the modern DRL rows; all: everything")
+    r.add_argument("--scenario", action="append", metavar="NAME",
+                   help="a scenario to run, e.g. siso/mismatch-gain-1.3 (repeatable; its case's nominal cell "
+                        "runs too)")
     r.add_argument("--case", action="append", choices=cases, metavar="CASE",
                    help=f"case to run (repeatable): {', '.join(cases)}")
     r.add_argument("--controller", action="append", metavar="CTRL",
@@ -62,6 +68,9 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--baseline", default=None, help="baseline metrics.csv (default results/baseline/metrics.csv)")
     c.add_argument("--jobs", type=int, default=None)
 
+    sc = sub.add_parser("scenarios", help="list the stress scenarios (name and what it changes)",
+                        description="Every scenario of the stress suite's documented grid, one line each.")
+    sc.add_argument("--case", action="append", choices=cases, metavar="CASE")
     rp = sub.add_parser("report", help="(re)write summary.md and figures of a run folder")
     rp.add_argument("run_dir")
     pp = sub.add_parser("paper", help="write the paper reproduction report from a run folder")
@@ -82,8 +91,10 @@ def _run_folder(path: str) -> Path:
 
 def cmd_run(a: argparse.Namespace) -> int:
     from .experiment import run_benchmark
-    if not a.all and not a.case and not a.controller:
-        raise UsageError("say what to run: --all, or --case/--controller (repeatable)")
+    if not a.all and not a.suite and not a.case and not a.controller and not a.scenario:
+        raise UsageError("say what to run: --all, --suite, or --case/--controller/--scenario (repeatable)")
+    if a.all and a.suite not in (None, "nominal"):
+        raise UsageError(f"--all is --suite nominal; it cannot be combined with --suite {a.suite}")
     if a.jobs is not None and a.jobs < 1:
         raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
     if a.seeds is not None and a.seeds < 1:
@@ -93,8 +104,10 @@ def cmd_run(a: argparse.Namespace) -> int:
     out = a.out or os.path.join("results", a.profile)
     _resolve_controllers(a.controller)
     try:
-        res = run_benchmark(a.profile, out, cases=None if a.all else a.case, controllers=None if a.all else a.controller,
-                            seeds=a.seeds, jobs=a.jobs, progress=not a.quiet)
+        everything = a.all or (a.suite and not a.case and not a.controller)
+        res = run_benchmark(a.profile, out, cases=None if everything else a.case,
+                            controllers=None if everything else a.controller, seeds=a.seeds, jobs=a.jobs,
+                            progress=not a.quiet, scenarios=a.scenario, suite=a.suite or "nominal")
     except ValueError as exc:   # RunFolderError, or a selection that plans no cells
         raise UsageError(str(exc)) from None
     if not a.no_report:
@@ -251,7 +264,17 @@ def cmd_paper(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "perf": cmd_perf, "check": cmd_check, "report": cmd_report, "paper": cmd_paper}
+def cmd_scenarios(a: argparse.Namespace) -> int:
+    from plants.scenarios import describe_scenario, scenario_names
+    names = [n for c in (a.case or case_names()) for n in scenario_names(c)]
+    width = max(map(len, names))
+    for n in names:
+        print(f"{n:<{width}}  {describe_scenario(n)}")
+    print(f"{len(names)} scenarios ({len([n for n in names if not n.endswith('/nominal')])} stressed)")
+    return 0
+
+
+COMMANDS = {"scenarios": cmd_scenarios, "run": cmd_run, "perf": cmd_perf, "check": cmd_check, "report": cmd_report, "paper": cmd_paper}
 
 
 def main(argv: list[str] | None = None) -> int:

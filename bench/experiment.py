@@ -28,44 +28,93 @@ from .profiles import Profile, case_names, controller_entry, controllers_for_cas
 __all__ = ["Cell", "plan_cells", "run_cell", "run_benchmark", "collect_metrics", "RunFolderError",
            "METRIC_COLUMNS"]
 
-METRIC_COLUMNS = ["case", "controller", "seed", "metric", "value"]
+METRIC_COLUMNS = ["case", "scenario", "controller", "seed", "metric", "value"]
+NOMINAL = "nominal"
+#: the suites of ``bench run --suite``: which controllers (by their registry ``suites``) on which
+#: scenarios ("nominal": the case itself; "grid": every scenario of the documented grid)
+SUITES = {"nominal": (("nominal",), "nominal"), "stress": (("nominal",), "grid"), "drl": (("drl",), "nominal")}
 
 
 @dataclass(frozen=True)
 class Cell:
+    """One (case, controller, seed) on one scenario of the case (``nominal``: the case itself)."""
+
     case: str
     controller: str
     seed: int
+    scenario: str = NOMINAL
 
     @property
     def id(self) -> str:
-        return f"{self.case}__{self.controller}__seed{self.seed}"
+        where = self.case if self.scenario == NOMINAL else f"{self.case}@{self.scenario}"
+        return f"{where}__{self.controller}__seed{self.seed}"
+
+    @property
+    def scenario_name(self) -> str:
+        return f"{self.case}/{self.scenario}"
+
+    @property
+    def design(self) -> tuple[str, str, int]:
+        """What the controller is built from: cells that share it share one design/training."""
+        return (self.case, self.controller, self.seed)
+
+
+def _suite_parts(suite: str) -> list[tuple[tuple[str, ...], str]]:
+    if suite == "all":
+        return [SUITES["stress"], SUITES["drl"]]
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; allowed: {sorted(SUITES) + ['all']}")
+    return [SUITES[suite]]
 
 
 def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers: Iterable[str] | None = None,
-               seeds: int | None = None) -> list[Cell]:
-    """The cells of a selection: every registered case (or ``cases``) × every registered controller
-    that applies to it (or ``controllers``: registered names or ``module:Class``) × seeds.
-    Repeated names count once."""
+               seeds: int | None = None, scenarios: Iterable[str] | None = None,
+               suite: str = "nominal") -> list[Cell]:
+    """The cells of a selection: the registered cases (or ``cases``) × the suite's controllers that
+    apply to each (or ``controllers``: registered names or ``module:Class``) × seeds × the suite's
+    scenarios (or ``scenarios``: full names such as ``siso/mismatch-gain-1.3``, each with its
+    case's nominal cell, the reference of the relative metrics).  Repeated names count once."""
     import plants
+    from plants.scenarios import make_world, parse_scenario, scenario_names
+    from controllers.registry import REGISTRY
     known = case_names()
-    cases = list(dict.fromkeys(known if not cases else cases))
-    for c in cases:
-        if c not in known:
-            raise ValueError(f"unknown case {c!r}; allowed: {list(known)}")
-    wanted = None if not controllers else [controller_entry(c).name for c in dict.fromkeys(controllers)]
     n = profile.seeds if seeds is None else seeds
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"--seeds must be an integer ≥ 1, got {n!r}")
-    cells = []
-    for case in cases:
-        applicable = controllers_for_case(case)
-        if wanted is None:
-            names = list(applicable)
-        else:
+    wanted = None if not controllers else [controller_entry(c).name for c in dict.fromkeys(controllers)]
+    chosen: dict[str, list[str]] | None = None
+    if scenarios:
+        chosen = {}
+        for name in dict.fromkeys(scenarios):
+            case, _, _ = parse_scenario(name)
+            make_world(name, 0)  # a level the family refuses (e.g. det K flips) fails here, before anything runs
+            tag = name.split("/", 1)[1]
+            chosen.setdefault(case, [NOMINAL])
+            if tag not in chosen[case]:
+                chosen[case].append(tag)
+    if cases:
+        cases = list(dict.fromkeys(cases))
+    else:
+        cases = list(chosen) if chosen is not None else list(known)
+    for c in cases:
+        if c not in known:
+            raise ValueError(f"unknown case {c!r}; allowed: {list(known)}")
+    cells: list[Cell] = []
+    for suites, scen in _suite_parts(suite):
+        for case in cases:
             case_obj = plants.make_case(case)
-            names = [c for c in wanted if controller_entry(c).applies_to(case_obj)]
-        cells.extend(Cell(case, ctrl, s) for ctrl in names for s in range(n))
+            if wanted is None:
+                names = [k for k, e in REGISTRY.items() if set(e.suites) & set(suites) and e.applies_to(case_obj)]
+            else:
+                names = [c for c in wanted if controller_entry(c).applies_to(case_obj)]
+            if chosen is not None:
+                tags = chosen.get(case, [])
+            elif scen == "grid":
+                tags = [s.split("/", 1)[1] for s in scenario_names(case)]
+            else:
+                tags = [NOMINAL]
+            cells.extend(Cell(case, ctrl, s, tag) for ctrl in names for s in range(n) for tag in tags)
+    cells = list(dict.fromkeys(cells))
     if not cells:
         raise ValueError("no cells to run for that selection (a pretrained variant runs only on cases that name "
                          "a pretraining case, e.g. plant_change)")
@@ -116,19 +165,27 @@ def register_external(targets: dict[str, str]) -> None:
             resolve(target)
 
 
-def run_cell(cell: Cell, profile_name: str, out: str) -> dict[str, Any]:
-    """Prepare (tune/train) and evaluate one cell; write its trajectory and record."""
+def run_cell(cell: Cell, profile_name: str, out: str, prepared: tuple[Any, float] | None = None) -> dict[str, Any]:
+    """Prepare (tune/train) and evaluate one cell; write its trajectory and record.
+
+    ``prepared``: a controller already prepared for the cell's design (another scenario of the same
+    case, controller and seed) and the seconds its preparation took; it is reset, not rebuilt."""
     _single_thread()
     from .metrics import compute_metrics
     from .runner import run_closed_loop
     profile = get_profile(profile_name)
     t0 = time.perf_counter()
-    case, ctrl = build_controller(cell, profile, out)
+    if prepared is None:
+        ctrl, prep_s = prepare_cell(cell, profile, out)
+    else:
+        ctrl, prep_s = prepared
     prep = ctrl.prepare(progress=False) or {}
-    prep_s = time.perf_counter() - t0
-    traj = run_closed_loop(case, ctrl, seed=cell.seed, name=cell.controller)
+    world = _world(cell)
+    traj = run_closed_loop(world, ctrl, seed=cell.seed, name=cell.controller)
     metrics = compute_metrics(traj)
     metrics["prepare_s"] = prep_s
+    if cell.scenario != NOMINAL:
+        metrics["infeasible_segments"] = float(len(getattr(world, "infeasible", ())))
     for k, v in prep.items():  # numeric design/training figures become metrics too
         if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
             metrics[k] = float(v)
@@ -137,11 +194,30 @@ def run_cell(cell: Cell, profile_name: str, out: str) -> dict[str, Any]:
     record = {"cell": cell.__dict__, "metrics": metrics, "prepare": prep, "describe": _describe(ctrl),
               "wall_s": time.perf_counter() - t0,
               "trajectory": {"file": tpath.relative_to(out).as_posix(), "sha256": sha256_file(tpath)}}
+    if cell.scenario != NOMINAL:
+        record["infeasible_segments"] = list(getattr(world, "infeasible", ()))
     atomic_write_json(record_path(Path(out), cell.id), record)   # last: the cell is finished now
     err = Path(out) / "errors" / f"{cell.id}.txt"
     if err.exists():
         err.unlink()
     return record
+
+
+def prepare_cell(cell: Cell, profile: Profile, out: str | Path | None) -> tuple[Any, float]:
+    """Build the cell's controller from the nominal case and prepare it; ``(controller, seconds)``."""
+    t0 = time.perf_counter()
+    _, ctrl = build_controller(cell, profile, out)
+    ctrl.prepare(progress=False)
+    return ctrl, time.perf_counter() - t0
+
+
+def _world(cell: Cell) -> Any:
+    """What the closed loop simulates: the nominal case, or the scenario's world."""
+    import plants
+    if cell.scenario == NOMINAL:
+        return plants.make_case(cell.case, seed=cell.seed)
+    from plants.scenarios import make_world
+    return make_world(cell.scenario_name, cell.seed)
 
 
 def _describe(ctrl: Any) -> Any:
@@ -170,13 +246,37 @@ def _single_thread() -> None:
         torch.set_num_threads(1)
 
 
-def _worker(cell: Cell, profile_name: str, out: str,
-            external: dict[str, str] | None = None) -> tuple[Cell, dict[str, Any] | None, str | None]:
+def _worker(cells: list[Cell], profile_name: str, out: str,
+            external: dict[str, str] | None = None) -> list[tuple[Cell, str | None]]:
+    """Run a task: cells that share one design (case, controller, seed), the first one prepares
+    the controller and the others reuse it (reset between runs) — unless it learns during the run,
+    when each cell gets a freshly prepared one.  A failure is recorded per cell, never lost."""
+    results: list[tuple[Cell, str | None]] = []
+    prepared = None
     try:
         register_external(external or {})
-        return cell, run_cell(cell, profile_name, out), None
     except Exception:
-        return cell, None, traceback.format_exc()
+        return [(c, traceback.format_exc()) for c in cells]
+    profile = get_profile(profile_name)
+    for cell in cells:
+        try:
+            if prepared is None or getattr(prepared[0], "learns_online", False):
+                prepared = prepare_cell(cell, profile, out)
+            run_cell(cell, profile_name, out, prepared)
+            results.append((cell, None))
+        except Exception:
+            prepared = None   # its state may be broken: the next cell builds a fresh one
+            results.append((cell, traceback.format_exc()))
+    return results
+
+
+def _tasks(cells: list[Cell]) -> list[list[Cell]]:
+    """Cells grouped by design (nominal first in each group); the groups in :func:`_cell_order`."""
+    groups: dict[tuple, list[Cell]] = {}
+    for c in cells:
+        groups.setdefault(c.design, []).append(c)
+    tasks = [sorted(g, key=lambda c: c.scenario != NOMINAL) for g in groups.values()]
+    return sorted(tasks, key=lambda g: _cell_order(g[0]))
 
 
 def finished_cells(out: str | Path) -> set[str]:
@@ -223,11 +323,12 @@ def _check_folder(out: Path, profile: Profile) -> None:
 
 def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | None = None,
                   controllers: Iterable[str] | None = None, seeds: int | None = None, jobs: int | None = None,
-                  progress: bool = True) -> dict[str, Any]:
+                  progress: bool = True, scenarios: Iterable[str] | None = None,
+                  suite: str = "nominal") -> dict[str, Any]:
     """Run (or resume) the selected cells into ``out``; then write metrics.csv.  Returns a summary
     ``{"ran": n, "skipped": n, "failed": [...], "wall_s": s}``."""
     profile = get_profile(profile_name)
-    cells = plan_cells(profile, cases, controllers, seeds)
+    cells = plan_cells(profile, cases, controllers, seeds, scenarios, suite)
     out = Path(out)
     _check_folder(out, profile)
     try:
@@ -247,7 +348,8 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     cfg_path = out / "config.json"
     cfg = read_json(cfg_path) if cfg_path.exists() else {"profile": profile.name, "cells": []}
     known = {tuple(c) for c in cfg.get("cells", [])}
-    cfg["cells"] = sorted(known | {(c.case, c.controller, c.seed) for c in cells})
+    cfg["cells"] = sorted(known | {(c.case, c.controller, c.seed) + ((c.scenario,) if c.scenario != NOMINAL else ())
+                                   for c in cells})
     external = {**cfg.get("external_controllers", {}), **external_controllers(cells)}
     cfg.update(profile=profile.name, profile_description=profile.description, controller_config=profile.config,
                external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
@@ -260,27 +362,27 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
             set_aside(out, cid)
             print(f"{cid}: {st.reason}; moved to {out / 'invalid'}/ and rerun", file=sys.stderr)
     todo = [c for c in cells if not status[c.id].finished]
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len({c.design for c in todo}) or 1))
     t0 = time.perf_counter()
     failed: list[tuple[str, str]] = []
     bar = _progress(len(cells), len(cells) - len(todo), progress)
-    todo.sort(key=_cell_order)
+    tasks = _tasks(todo)
     if jobs > 1:
         _warm_up(todo)
     try:
         if jobs == 1:
-            for cell in todo:
-                _, _, err = _worker(cell, profile.name, str(out), external)
-                _tick(bar, cell, err, failed, out)
+            for task in tasks:
+                for cell, err in _worker(task, profile.name, str(out), external):
+                    _tick(bar, cell, err, failed, out)
         else:
             with ProcessPoolExecutor(max_workers=jobs, initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
-                pending = {pool.submit(_worker, c, profile.name, str(out), external) for c in todo}
+                pending = {pool.submit(_worker, t, profile.name, str(out), external) for t in tasks}
                 try:
                     while pending:
                         finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                         for fut in finished:
-                            cell, _, err = fut.result()
-                            _tick(bar, cell, err, failed, out)
+                            for cell, err in fut.result():
+                                _tick(bar, cell, err, failed, out)
                 except BaseException:
                     for fut in pending:
                         fut.cancel()
@@ -347,7 +449,7 @@ def collect_metrics(out: str | Path) -> pd.DataFrame:
             continue
         c = st.record["cell"]
         for metric, value in sorted(st.record["metrics"].items()):
-            rows.append((c["case"], c["controller"], int(c["seed"]), metric, float(value)))
+            rows.append((c["case"], c.get("scenario", NOMINAL), c["controller"], int(c["seed"]), metric, float(value)))
     df = pd.DataFrame(rows, columns=METRIC_COLUMNS)
     atomic_write_text(out / "metrics.csv", df.to_csv(index=False, float_format="%.10g"))
     return df
@@ -361,7 +463,7 @@ def load_records(out: str | Path) -> list[dict[str, Any]]:
 def missing_cells(out: str | Path) -> tuple[list[str], dict[str, str]]:
     """Planned cells (config.json) without a finished record, and why each known-bad one is not."""
     cfg = run_config(out)
-    planned = [Cell(c, k, int(s)).id for c, k, s in cfg.get("cells", [])]
+    planned = [Cell(c[0], c[1], int(c[2]), *c[3:]).id for c in cfg.get("cells", [])]
     status = scan_cells(out, planned)
     missing = [cid for cid in planned if not status[cid].finished]
     return missing, {cid: status[cid].reason for cid in missing if status[cid].reason}

@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .check import with_scenario  # noqa: E402
 from .experiment import load_records  # noqa: E402
 from .profiles import case_names, controller_names, is_deterministic, label_color, ordered  # noqa: E402
 from .runner import Trajectory  # noqa: E402
@@ -104,6 +105,8 @@ def learning_curves_figure(run_dir: Path, out: Path) -> Path | None:
     seeds and the min–max band)."""
     by_case: dict[str, dict[str, list[np.ndarray]]] = {}
     for r in load_records(run_dir):
+        if r["cell"].get("scenario", "nominal") != "nominal":
+            continue
         ctrl = r["cell"]["controller"]
         c = None if is_deterministic(ctrl) else _curve(r)
         if c is not None and c.size:
@@ -193,7 +196,8 @@ def write_figures(run_dir: str | Path) -> list[Path]:
         register_known(read_json(run_dir / "config.json"))
     fdir = run_dir / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
-    df = pd.read_csv(run_dir / "metrics.csv")
+    everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))
+    df = everything[everything.scenario == "nominal"]
     cases = ordered(df.case, case_names())
     made = []
     for case in cases:
@@ -207,4 +211,7 @@ def write_figures(run_dir: str | Path) -> list[Path]:
     made.append(learning_curves_figure(run_dir, fdir / LEARNING_CURVES))
     made.append(act_time_figure(df, fdir / "act_time.png"))
     made.append(iae_bars_figure(df, fdir / "iae_norm.png"))
+    from .robustness import robustness_figure
+    for case in ordered(everything.case, case_names()):
+        made.append(robustness_figure(everything, case, fdir / f"{case}_robustness.png"))
     return [p for p in made if p is not None]

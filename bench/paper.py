@@ -18,6 +18,7 @@ import pandas as pd
 
 from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED, REGISTRY
 
+from .check import with_scenario
 from .experiment import load_records
 from .figures import LEARNING_CURVES
 from .io import atomic_write_text, read_json
@@ -87,7 +88,25 @@ def _claims_table(df: pd.DataFrame) -> str:
     return "\n".join(rows) + "\n"
 
 
-def _analogy_table(df: pd.DataFrame, recs: list[dict[str, Any]]) -> str:
+def _held(everything: pd.DataFrame, families: tuple[str, ...], ctrls: list[str]) -> str:
+    """From the stress suite: per controller, how many scenarios of the given families (every
+    case) it holds within 2ε — or "" when the run has none."""
+    from .robustness import HOLD
+    sub = everything[(everything.metric == "offset_over_eps")
+                     & everything.scenario.map(lambda s: any(s.startswith(f + "-") for f in families))]
+    if sub.empty:
+        return ""
+    means = sub.groupby(["controller", "case", "scenario"]).value.mean().reset_index()
+    parts = []
+    for c in ctrls:
+        m = means[means.controller == c].value.to_numpy(dtype=float)
+        if m.size:
+            parts.append(f"{c} {int(np.sum(np.isfinite(m) & (m <= HOLD)))}/{m.size}")
+    return (f" Stress suite, {'/'.join(families)} scenarios held within {HOLD:g}ε: " + ", ".join(parts) + ".") \
+        if parts else ""
+
+
+def _analogy_table(df: pd.DataFrame, recs: list[dict[str, Any]], everything: pd.DataFrame | None = None) -> str:
     """Section 7 with numbers.  The example case of each row is chosen by what it has: the most
     outputs (7.3 prediction on the ill-conditioned column), measured disturbances (7.4 hidden
     states), plant-change events (7.1 adaptation)."""
@@ -122,7 +141,8 @@ def _analogy_table(df: pd.DataFrame, recs: list[dict[str, Any]]) -> str:
         f"the classical controllers are designed from the nominal model in seconds ({names[0]} design time: "
         f"{design}); {PAPER_AGENT} needed {fmt(rec_val(PAPER_AGENT, 'train_steps'), 0)} training steps "
         f"({fmt(rec_val(PAPER_AGENT, 'train_s'), 0)} s) per case. After the plant change of {changing}, t_recover: "
-        f"{per(classical + agents + [PAPER_AGENT_PRETRAINED], lambda c: _val(df, changing, c, 't_recover'), 0, ' s')} |",
+        f"{per(classical + agents + [PAPER_AGENT_PRETRAINED], lambda c: _val(df, changing, c, 't_recover'), 0, ' s')}."
+        f"{_held(everything, ('mismatch', 'change'), classical + agents + [PAPER_AGENT_PRETRAINED]) if everything is not None else ''} |",
         f"| 7.2 Constraints | hard constraints in the optimisation | via reward and eq. 21 gradient inversion | "
         f"raw outputs outside the input bounds (steps, summed over cases): "
         f"{per(classical + agents, lambda c: summed(c, 'bound_violations'), 0)} |",
@@ -130,7 +150,8 @@ def _analogy_table(df: pd.DataFrame, recs: list[dict[str, Any]]) -> str:
         f"{multi} IAE/Σ|step|: {per(classical + agents, lambda c: _val(df, multi, c, 'iae_norm'), 2)} |",
         f"| 7.4 Hidden states | needs a state estimator | learns from outputs only | MPCs use an offset-free "
         f"disturbance estimator; {disturbed} IAE/Σ|step|: "
-        f"{per(classical + agents, lambda c: _val(df, disturbed, c, 'iae_norm'), 2)} |",
+        f"{per(classical + agents, lambda c: _val(df, disturbed, c, 'iae_norm'), 2)}."
+        f"{_held(everything, ('noise', 'input-step', 'input-drift', 'output-step'), classical + agents) if everything is not None else ''} |",
         f"| 7.5 Optimisation | solved online every step | learned offline, one forward pass per step | "
         f"median action time {multi}: "
         f"{per(classical + agents, lambda c: _val(df, multi, c, 'act_us_median', 'median'), 1, ' µs')}; "
@@ -147,7 +168,8 @@ def _figures_link(run_dir: Path, out: Path) -> str:
 
 def _paper_settings_section(paper_run: Path, out: Path) -> list[str]:
     """DDPG with Table 1 exactly (a run of profile ``paper``): per case the verdict, and its curves."""
-    df = pd.read_csv(paper_run / "metrics.csv")
+    df = with_scenario(pd.read_csv(paper_run / "metrics.csv"))
+    df = df[df.scenario == "nominal"]
     cfg = read_json(paper_run / "config.json")
     rows = [f"| case | DDPG (`{PAPER_AGENT}`), Table 1 settings | IAE norm | training steps | training s |",
             "|---|---|---|---|---|"]
@@ -175,9 +197,10 @@ def _paper_settings_section(paper_run: Path, out: Path) -> list[str]:
 def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run: str | Path | None = None) -> Path:
     """``paper_run``: optionally a run of profile ``paper`` (DDPG with Table 1) reported beside."""
     run_dir, out = Path(run_dir), Path(out)
-    df = pd.read_csv(run_dir / "metrics.csv")
+    everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))
+    df = everything[everything.scenario == "nominal"]
     cfg = read_json(run_dir / "config.json")
-    recs = load_records(run_dir)
+    recs = [r for r in load_records(run_dir) if r["cell"].get("scenario", "nominal") == "nominal"]
     out.mkdir(parents=True, exist_ok=True)
     figures = _figures_link(run_dir, out)
     lines = [
@@ -201,7 +224,7 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
     for title, name in figs:
         if (run_dir / "figures" / name).exists():
             lines += [f"### {title}", "", f"![{title}]({figures}/{name})", ""]
-    lines += ["## Section 7: DRL controller analogy with MPC, with numbers", "", _analogy_table(df, recs), ""]
+    lines += ["## Section 7: DRL controller analogy with MPC, with numbers", "", _analogy_table(df, recs, everything), ""]
     summary = run_dir / "summary.md"
     if summary.exists():
         lines += ["## Full tables", "", "From the run's `summary.md`:", ""]

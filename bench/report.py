@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from . import robustness
+from .check import with_scenario
 from .experiment import load_records, missing_cells, register_known
 from .io import atomic_write_text, read_json
 from .profiles import case_names, controller_names, is_deterministic, ordered
@@ -101,7 +103,8 @@ def summary_tables(df: pd.DataFrame) -> dict[str, str]:
 
 def write_summary(run_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
-    df = pd.read_csv(run_dir / "metrics.csv")
+    everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))
+    df = everything[everything.scenario == "nominal"]
     cfg = read_json(run_dir / "config.json")
     register_known(cfg)
     tables = summary_tables(df)
@@ -131,6 +134,7 @@ def write_summary(run_dir: str | Path) -> Path:
     lines += ["## Compute cost", "", "Action time is measured the same way for every controller "
               "(`perf_counter_ns` around `act`, first 5 calls excluded) during the run, with other cells "
               "running in parallel; `python -m bench perf` measures it alone.", "", tables["cost"]]
+    lines += robustness.summary_lines(everything)
     missing, reasons = missing_cells(run_dir)
     errs = {p.stem for p in (run_dir / "errors").glob("*.txt")} if (run_dir / "errors").is_dir() else set()
     failed = [cid for cid in missing if cid in errs]
@@ -149,7 +153,7 @@ def write_summary(run_dir: str | Path) -> Path:
 
 def _training_notes(run_dir: Path) -> list[str]:
     recs = [r for r in load_records(run_dir) if (r.get("prepare") or {}).get("learning_curve") is not None
-            and not is_deterministic(r["cell"]["controller"])]
+            and not is_deterministic(r["cell"]["controller"]) and r["cell"].get("scenario", "nominal") == "nominal"]
     if not recs:
         return []
     out = ["## Training of the learning controllers", "", "| cell | train steps | train s | episodes | final return (mean of last 10) |",

@@ -99,28 +99,55 @@ class Trajectory:
                    events=[int(e) for e in a.pop("events")], **a)
 
 
-def _measure(plant: Any, x: np.ndarray, y_sp: np.ndarray, d: np.ndarray, t: int, noise: float,
-             rng: np.random.Generator) -> Measurement:
-    """The measurement handed to the controller; optional noise (std ``noise``) on every sensor:
-    the outputs and the measured states alike."""
-    y, xm = plant.output(x), x.copy()
-    if noise:
-        y = y + rng.normal(0.0, noise, y.shape)
-        xm = xm + rng.normal(0.0, noise, xm.shape)
-    return Measurement(t, y, y_sp, d, xm)
+class _Sensors:
+    """What the controller is told each step, from the true state: the outputs (plus a world's
+    unmeasured output disturbance), the measured states and disturbances, each with the world's
+    sensor noise (:class:`plants.scenarios.World`; none for a plain case).  ``measurement_noise``
+    is the older uniform noise option (one std on outputs and states, drawn from
+    ``default_rng(seed)``)."""
+
+    def __init__(self, case: Any, seed: int, measurement_noise: float) -> None:
+        ny, nx = case.plant.ny, case.plant.nx
+        self.dy = getattr(case, "output_disturbance", None)
+        sy, sx, sd = (getattr(case, k, None) for k in ("noise_y", "noise_x", "noise_d"))
+        if measurement_noise:
+            sy, sx, sd = np.full(ny, measurement_noise), np.full(nx, measurement_noise), None
+            self.rng = np.random.default_rng(seed)
+        else:
+            self.rng = np.random.default_rng(list(getattr(case, "noise_seed", ())) or seed)
+        self.sy, self.sx, self.sd = (None if v is None or not np.any(v) else np.asarray(v, dtype=float)
+                                     for v in (sy, sx, sd))
+        self.noisy = any(v is not None for v in (self.sy, self.sx, self.sd))
+
+    def true_output(self, plant: Any, x: np.ndarray, t: int) -> np.ndarray:
+        y = plant.output(x)
+        return y if self.dy is None else y + self.dy[t]
+
+    def measure(self, plant: Any, x: np.ndarray, y_sp: np.ndarray, d: np.ndarray, t: int) -> Measurement:
+        y, xm = self.true_output(plant, x, t), x.copy()
+        if self.sy is not None:
+            y = y + self.rng.normal(0.0, self.sy, y.shape)
+        if self.sx is not None:
+            xm = xm + self.rng.normal(0.0, self.sx, xm.shape)
+        if self.sd is not None:
+            d = d + self.rng.normal(0.0, self.sd, d.shape)
+        return Measurement(t, y, y_sp, d, xm)
 
 
 def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | None = None,
                     measurement_noise: float = 0.0) -> Trajectory:
     """Run ``controller`` on ``case``'s evaluation scenario (``prepare()`` first if the controller
-    has not been prepared, then ``reset()``).
+    has not been prepared, then ``reset()``).  ``case`` may be a stress scenario's
+    :class:`plants.scenarios.World` (true plant, sensor noise, unmeasured disturbances); the
+    recorded outputs are then the true ones, not the noisy readings.
 
     ``measurement_noise`` (std, output units, off by default; SPEC §1.1 optional noise) is drawn
     from ``numpy.random.default_rng(seed)``."""
     plant0 = case.plant
     n, nx, nu, ny, nd = case.n_steps, plant0.nx, plant0.nu, plant0.ny, plant0.nd
     sp, dist = case.setpoints, case.d
-    rng = np.random.default_rng(seed)
+    sensors = _Sensors(case, seed, measurement_noise)
+    du = getattr(case, "input_disturbance", None)
     changes = dict(case.plants_by_step())
     plant = changes[0]
 
@@ -137,7 +164,7 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
     if hasattr(controller, "reset"):
         controller.reset()
     clock = time.perf_counter_ns
-    m = _measure(plant, x, sp[0], dist[0], 0, measurement_noise, rng)
+    m = sensors.measure(plant, x, sp[0], dist[0], 0)
     for t in range(n):
         if t in changes:
             plant = changes[t]
@@ -147,9 +174,11 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
         if _interrupted:
             raise KeyboardInterrupt
         u_raw, u_applied, _ = plant.check_action(u)
-        Y[t], X[t], U_raw[t], U[t] = plant.output(x) if measurement_noise else m.y, x, u_raw, u_applied
-        x = plant.step(x, u_applied, dist[t], dist[t + 1])
-        m = _measure(plant, x, sp[min(t + 1, n - 1)], dist[t + 1], t + 1, measurement_noise, rng)
+        Y[t] = sensors.true_output(plant, x, t) if sensors.noisy else m.y
+        X[t], U_raw[t], U[t] = x, u_raw, u_applied
+        u_plant = u_applied if du is None else np.clip(u_applied + du[t], plant.u_min, plant.u_max)
+        x = plant.step(x, u_plant, dist[t], dist[t + 1])
+        m = sensors.measure(plant, x, sp[min(t + 1, n - 1)], dist[t + 1], t + 1)
         if learns and observe is not None:
             t0 = clock()
             observe(m, u_applied)
@@ -158,7 +187,7 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
     return Trajectory(
         case=case.name, controller=name or getattr(controller, "name", type(controller).__name__), seed=seed,
         dt=case.dt, t=T, y=Y, y_sp=sp.copy(), u_raw=U_raw, u=U, d=dist[:n].reshape(n, nd).copy(), x=X,
-        act_ns=act_ns, learn_ns=learn_ns, y_final=plant.output(x), eps=np.asarray(case.eps, dtype=float),
+        act_ns=act_ns, learn_ns=learn_ns, y_final=sensors.true_output(plant, x, n), eps=np.asarray(case.eps, dtype=float),
         segments=[(s.start, s.stop) for s in case.segments], events=[e.t for e in case.events],
         u_min=np.asarray(plant0.u_min, dtype=float), u_max=np.asarray(plant0.u_max, dtype=float),
         y0=plant0.output(np.asarray(case.x0, dtype=float)), stats=stats,

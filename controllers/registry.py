@@ -39,6 +39,10 @@ class ControllerEntry:
     label: str | None = None
     color: str | None = None
     needs_pretrain_case: bool = False
+    #: the benchmark suites whose ``--all``/``--suite`` runs include the entry ("nominal": the
+    #: classical controllers and the paper's DDPG, also run on every stress scenario; "drl": the
+    #: modern DRL rows of ``--suite drl``)
+    suites: tuple[str, ...] = ("nominal",)
 
     def cls(self) -> type[Controller]:
         return _import_class(self.target)
@@ -81,13 +85,13 @@ REGISTRY: dict[str, ControllerEntry] = {}
 
 def register_controller(name: str, target: str, *, options: Mapping[str, Any] | None = None,
                         label: str | None = None, color: str | None = None, needs_pretrain_case: bool = False,
-                        replace: bool = False) -> ControllerEntry:
+                        suites: tuple[str, ...] = ("nominal",), replace: bool = False) -> ControllerEntry:
     """Register controller ``name`` → ``target`` (``"module:Class"``); returns the entry."""
     if not isinstance(name, str) or not name or "__" in name or "/" in name or ":" in name:
         raise ValueError(f"controller name must be a non-empty string without '__', '/' or ':', got {name!r}")
     if name in REGISTRY and not replace and REGISTRY[name].target != target:
         raise ValueError(f"controller name {name!r} is already registered for {REGISTRY[name].target}")
-    e = ControllerEntry(name, target, dict(options or {}), label, color, needs_pretrain_case)
+    e = ControllerEntry(name, target, dict(options or {}), label, color, needs_pretrain_case, tuple(suites))
     REGISTRY[name] = e
     return e
 
@@ -104,18 +108,66 @@ def entry(name: str) -> ControllerEntry:
 
 
 def resolve(spec: str) -> ControllerEntry:
-    """A registered name, or ``"module:Class"`` of a :class:`Controller` subclass, which is then
-    registered under the class's ``name`` (its class name when it declares none)."""
-    if spec in REGISTRY:
+    """A registered name, ``"family:ARG"`` or ``"module:Class"``.
+
+    ``family:ARG`` (no dot before the colon): ``family`` is a registered name whose configuration
+    has an ``algo`` field, e.g. ``sb3:PPO`` — the entry of ``family`` with ``algo=ARG``, registered
+    as ``<family>_<arg>`` (``sb3_ppo``; a registered entry with the same target and options is
+    returned instead, e.g. ``sb3:TD3`` → ``td3``).  The configuration class checks ``ARG``
+    (``ValueError`` in one line).  That name resolves later too (a worker, ``report``).
+
+    ``module:Class`` of a :class:`Controller` subclass is registered under the class's ``name``
+    (its class name when it declares none)."""
+    if isinstance(spec, str) and spec in REGISTRY:
         return REGISTRY[spec]
+    family_arg = _family_spec(spec)
+    if family_arg is not None:
+        return _register_family(*family_arg)
     if not isinstance(spec, str) or spec.count(":") != 1:
-        raise ValueError(f"unknown controller {spec!r}; allowed: {list(REGISTRY)} or module:Class")
+        raise ValueError(f"unknown controller {spec!r}; allowed: {list(REGISTRY)}, family:ALGO or module:Class")
     cls = _import_class(spec)
     name = cls.__dict__.get("name") or cls.__name__
     if name in REGISTRY and REGISTRY[name].target != spec:
         raise ValueError(f"controller {spec} is named {name!r}, which is already registered for "
                          f"{REGISTRY[name].target}; give the class another name attribute")
     return register_controller(name, spec)
+
+
+def _algo_family(name: str) -> ControllerEntry | None:
+    """The registered entry ``name`` if its configuration has an ``algo`` field that the entry
+    leaves open (``sb3``, not ``td3``)."""
+    e = REGISTRY.get(name)
+    return e if e is not None and "algo" not in e.options and "algo" in e.config_fields() else None
+
+
+def _family_spec(spec: Any) -> tuple[ControllerEntry, str] | None:
+    """``(family entry, ARG)`` of ``family:ARG`` — or of a name ``family_arg`` that such a spec
+    registered (so that it resolves in another process) — else None."""
+    if not isinstance(spec, str):
+        return None
+    if spec.count(":") == 1:
+        family, arg = spec.split(":")
+        if "." in family:
+            return None     # module:Class
+    elif "_" in spec and ":" not in spec:
+        family, arg = spec.split("_", 1)
+    else:
+        return None
+    e = _algo_family(family)
+    return (e, arg) if e is not None and arg else None
+
+
+def _register_family(family: ControllerEntry, arg: str) -> ControllerEntry:
+    cfg_cls = family.cls().config_class
+    try:
+        algo = cfg_cls(**{**family.options, "algo": arg}).algo     # the config class validates (and spells) it
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"controller {family.name}:{arg}: {exc}") from None
+    options = {**family.options, "algo": algo}
+    for e in REGISTRY.values():
+        if e.target == family.target and dict(e.options) == options:
+            return e
+    return register_controller(f"{family.name}_{str(algo).lower()}", family.target, options=options)
 
 
 def _import_class(target: str) -> type[Controller]:
@@ -143,3 +195,11 @@ PAPER_AGENT = register_controller("ddpg", "controllers.ddpg:DDPGController").nam
 PAPER_AGENT_PRETRAINED = register_controller("ddpg_pretrained", "controllers.ddpg:DDPGController",
                                              options={"variant": "pretrained"}, color="tab:orange",
                                              needs_pretrain_case=True).name
+#: Stable-Baselines3 agents (controllers/sb3): ``sb3`` takes any algorithm (``algo=``, or
+#: ``--controller sb3:ALGO``); the three bench rows are SB3's off-policy continuous-action agents
+register_controller("sb3", "controllers.sb3:SB3Controller")
+register_controller("td3", "controllers.sb3:SB3Controller", options={"algo": "TD3"}, label="TD3 (SB3)", color="black")
+register_controller("sac", "controllers.sb3:SB3Controller", options={"algo": "SAC"}, label="SAC (SB3)",
+                    color="magenta")
+register_controller("sb3_ddpg", "controllers.sb3:SB3Controller", options={"algo": "DDPG"}, label="DDPG (SB3)",
+                    color="darkgoldenrod")

@@ -51,7 +51,11 @@ class HeatingCoil(Plant):
     output_units: ClassVar[tuple[str, ...]] = ("degC",)
     disturbance_names: ClassVar[tuple[str, ...]] = ("f_a", "T_wi", "T_ai")
     disturbance_units: ClassVar[tuple[str, ...]] = ("kg/s", "degC", "degC")
-    default_params: ClassVar[dict[str, float]] = {"c2": QUADRATIC_COEFFICIENTS["corrected"], "valve_gain": 1.0}
+    #: ``valve_gain`` scales the water flow of eq. 25, ``ua_gain`` the two heat-transfer
+    #: coefficients of eqs. 26–27 (both 1: the published model; other values: the stress suite's
+    #: model mismatch, ``plants.scenarios``)
+    default_params: ClassVar[dict[str, float]] = {"c2": QUADRATIC_COEFFICIENTS["corrected"], "valve_gain": 1.0,
+                                                  "ua_gain": 1.0}
     gain_params: ClassVar[tuple[str, ...]] = ("valve_gain",)
 
     u_min: ClassVar[np.ndarray] = as_array([150.0])
@@ -78,8 +82,9 @@ class HeatingCoil(Plant):
         return cls(params=options)
 
     def _validate_params(self) -> None:
-        if self.params["valve_gain"] <= 0:
-            raise ValueError(f"heating_coil valve_gain must be > 0, got {self.params['valve_gain']}")
+        for k in ("valve_gain", "ua_gain"):
+            if self.params[k] <= 0:
+                raise ValueError(f"heating_coil {k} must be > 0, got {self.params[k]}")
 
     def water_flow(self, u: Any) -> Any:
         """Eq. 25: water flow f_w [kg/s] for valve command u, clamped at 0 (the cubic dips below
@@ -95,10 +100,11 @@ class HeatingCoil(Plant):
         T_ai_next = T_ai if d_next is None else d_next[2]
         f_w = self.water_flow(u[0])                                                   # eq. 25
         T_wbar = 0.5 * (T_wi + T_wo)
+        ua = self.params["ua_gain"]   # 1.0 · s is exactly s: the published model bit for bit
         T_wo_next = (T_wo + 0.64908 * f_w * (T_wi - T_wo)                             # eq. 26
-                     + (0.02319 + 0.10357 * f_w + 0.02806 * f_a) * (T_ai - T_wbar))
+                     + (ua * (0.02319 + 0.10357 * f_w + 0.02806 * f_a)) * (T_ai - T_wbar))
         T_ao_next = (T_ao + 0.19739 * f_a * (T_ai - T_ao)                             # eq. 27
-                     + (0.03184 + 0.15440 * f_w + 0.04468 * f_a) * (T_wbar - T_ai)
+                     + (ua * (0.03184 + 0.15440 * f_w + 0.04468 * f_a)) * (T_wbar - T_ai)
                      + 0.20569 * (T_ai_next - T_ai))
         return vec(T_wo_next, T_ao_next)
 

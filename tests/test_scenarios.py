@@ -1,0 +1,157 @@
+"""Stress scenarios (plants/scenarios.py): each family changes exactly what it says, noise is
+seeded, a zero level is the nominal run bit for bit, bad names are one-line errors, and no
+controller's design ever sees the stressed world."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import controllers
+import plants
+from bench.cli import main
+from bench.experiment import Cell, build_controller, plan_cells, run_benchmark
+from bench.profiles import get_profile
+from bench.runner import run_closed_loop
+from plants.scenarios import FAMILIES, World, make_world, parse_scenario, scenario_names
+
+GRID = [n for n in scenario_names() if not n.endswith("/nominal")]
+
+
+def test_the_grid_covers_every_case_and_family():
+    assert len(GRID) >= 30
+    families = {parse_scenario(n)[1] for n in GRID}
+    assert len(families) >= 5
+    for case in plants.case_names():
+        assert len({parse_scenario(n)[1] for n in GRID if n.startswith(case + "/")}) >= 2, case
+    assert all(isinstance(make_world(n, 0), World) for n in GRID)
+
+
+def _same_except(world: World, nominal: plants.Case, changed: set[str]) -> None:
+    for f in dataclasses.fields(World):
+        if f.name in changed | {"scenario", "noise_seed", "infeasible", "_sample_setpoint", "_sample_x0"}:
+            continue
+        a, b = getattr(world, f.name), getattr(nominal, f.name, None)
+        if f.name == "plant":
+            assert a.params == b.params, f.name
+        elif isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+            assert (a is None and b is None) or np.array_equal(a, b), f.name
+        elif f.name == "segments":
+            assert len(a) == len(b) and all(np.array_equal(x.setpoint, y.setpoint) and x.start == y.start
+                                            and x.stop == y.stop for x, y in zip(a, b)), f.name
+        else:
+            assert a == b, f.name
+
+
+CHANGES = {"mismatch": {"plant"}, "noise": {"noise_y", "noise_x", "noise_d"}, "input-step": {"input_disturbance"},
+           "input-drift": {"input_disturbance"}, "output-step": {"output_disturbance"},
+           "setpoints": {"segments", "d"}, "change": {"events"}}
+
+
+@pytest.mark.parametrize("name", GRID)
+def test_each_family_changes_exactly_what_it_says(name):
+    case, family, level = parse_scenario(name)
+    nominal, world = plants.make_case(case, seed=1), make_world(name, seed=1)
+    _same_except(world, nominal, CHANGES[family])
+    if family == "mismatch":
+        changed = {k for k in nominal.plant.params if world.plant.params[k] != nominal.plant.params[k]}
+        assert changed and all(abs(world.plant.params[k] / nominal.plant.params[k] - level[1]) < 1e-12
+                               for k in changed)
+    if family == "setpoints":
+        assert [s.setpoint.tolist() for s in world.segments] != [s.setpoint.tolist() for s in nominal.segments]
+
+
+def test_noise_is_seeded_reproducible_and_zero_is_nominal_bit_for_bit():
+    def run(name, seed):
+        world = make_world(name, seed) if name else plants.make_case("mimo", seed=seed)
+        ctrl = controllers.make_controller("pid", plants.make_case("mimo", seed=seed))
+        return run_closed_loop(world, ctrl, seed=seed)
+
+    a, b, c = run("mimo/noise-1", 0), run("mimo/noise-1", 0), run("mimo/noise-1", 1)
+    assert np.array_equal(a.u, b.u) and not np.array_equal(a.u, c.u)
+    zero, nominal = run("mimo/noise-0", 0), run(None, 0)
+    for k in ("y", "u", "u_raw", "x"):
+        assert np.array_equal(getattr(zero, k), getattr(nominal, k)), k
+    assert np.std(a.y - nominal.y) > 0     # the recorded outputs are the true ones, not the readings
+
+
+@pytest.mark.parametrize("name", ["siso/noise-99", "siso/bogus-1", "mimo/mismatch-k11-0.9", "nope/nominal",
+                                  "siso/setpoints-mid", "siso", "hvac/change-gain-2"])
+def test_bad_scenario_is_one_line_exit_2_and_nothing_runs(name, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", "--scenario", name, "--profile", "quick", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "scenario" in err or "case" in err
+    assert not out.exists()
+
+
+#: per case, the first grid scenario that changes the true plant (the likeliest leak: a design
+#: that read the simulated plant would differ here); the world-level test above shows that the
+#: other families change nothing a design could read
+FIRST = sorted({parse_scenario(n)[0]: n for n in reversed(GRID) if parse_scenario(n)[1] == "mismatch"}.values())
+
+
+def _record(ctrl) -> dict:
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items() if not k.endswith("_s")}   # wall times
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+    return clean({"prepare": ctrl.prepare(), "describe": ctrl.describe()})
+
+
+@pytest.mark.parametrize("controller", ["pid", "lmpc", "nmpc", "ddpg"])
+def test_no_controller_design_reads_the_stressed_world(controller):
+    profile = get_profile("quick")
+    for name in FIRST:
+        case, _, _ = parse_scenario(name)
+        if not controllers.REGISTRY[controller].applies_to(plants.make_case(case)):
+            continue
+        tag = name.split("/", 1)[1]
+        _, stressed = build_controller(Cell(case, controller, 0, tag), profile)
+        _, nominal = build_controller(Cell(case, controller, 0), profile)
+        assert stressed.case.plant.params == plants.make_case(case).plant.params
+        assert not isinstance(stressed.case, World)
+        if controller == "ddpg" and stressed.learns_online:
+            continue  # nothing is designed before the run
+        if controller != "ddpg" or case == "siso":   # one DDPG training is enough to compare
+            assert _record(stressed) == _record(nominal), name
+
+
+@pytest.fixture
+def fake_registry(monkeypatch):
+    for k, e in list(controllers.REGISTRY.items()):
+        fake = "fakes:FakeFixedPI" if e.deterministic else "fakes:FakePI"
+        monkeypatch.setitem(controllers.REGISTRY, k, dataclasses.replace(e, target=fake))
+
+
+def test_stress_suite_plans_every_scenario_and_resumes_exactly(tmp_path, fake_registry):
+    cells = plan_cells(get_profile("quick"), suite="stress")
+    assert {c.scenario_name for c in cells} == set(scenario_names())
+    out = tmp_path / "stress"
+    res = run_benchmark("quick", out, cases=["siso", "hvac"], suite="stress", jobs=2, progress=False)
+    assert res["failed"] == []
+    first = pd.read_csv(out / "metrics.csv")
+    assert list(first.columns) == ["case", "scenario", "controller", "seed", "metric", "value"]
+    assert "infeasible_segments" in set(first.metric)
+    for p in sorted((out / "cells").glob("*@*.json"))[::3]:
+        p.unlink()                                      # as if killed before these finished
+    res = run_benchmark("quick", out, cases=["siso", "hvac"], suite="stress", jobs=1, progress=False)
+    assert res["ran"] > 0 and res["failed"] == []
+    keep = lambda d: d[~d.metric.str.contains(r"_us_|_s$", regex=True)].sort_values(  # noqa: E731
+        ["case", "scenario", "controller", "seed", "metric"]).reset_index(drop=True)
+    pd.testing.assert_frame_equal(keep(pd.read_csv(out / "metrics.csv")), keep(first))
+    assert main(["report", str(out)]) == 0
+    text = (out / "summary.md").read_text()
+    assert "## Robustness (stress suite)" in text and "scenarios held within 2ε" in text
+    assert (out / "figures" / "siso_robustness.png").stat().st_size > 5000
+
+
+def test_scenarios_command_lists_the_grid(capsys):
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == len(scenario_names()) + 1 and "siso/mismatch-gain-1.3" in out[2]
+    assert set(FAMILIES) <= {parse_scenario(line.split()[0])[1] for line in out[:-1]}
