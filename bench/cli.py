@@ -50,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default: the profile's)")
     r.add_argument("--out", default=None, help="run folder (default results/<profile>)")
     r.add_argument("--jobs", type=int, default=None, help="worker processes (default: the cores available)")
+    r.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="local: a process pool (default); ray: Ray tasks (a local instance, or --address)")
+    r.add_argument("--address", default=None, help="Ray cluster address (e.g. HOST:6379 after `ray start --head`)")
     r.add_argument("--no-report", action="store_true", help="skip summary.md and figures")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -67,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("run_dir", nargs="?", default=None, help="run folder (default: run the quick profile now)")
     c.add_argument("--baseline", default=None, help="baseline metrics.csv (default results/baseline/metrics.csv)")
     c.add_argument("--jobs", type=int, default=None)
+    c.add_argument("--write-baseline", action="store_true",
+                   help="run the check's selection and write it as the baseline (--baseline or the committed one)")
 
     sc = sub.add_parser("scenarios", help="list the stress scenarios (name and what it changes)",
                         description="Every scenario of the stress suite's documented grid, one line each.")
@@ -107,7 +112,8 @@ def cmd_run(a: argparse.Namespace) -> int:
         everything = a.all or (a.suite and not a.case and not a.controller)
         res = run_benchmark(a.profile, out, cases=None if everything else a.case,
                             controllers=None if everything else a.controller, seeds=a.seeds, jobs=a.jobs,
-                            progress=not a.quiet, scenarios=a.scenario, suite=a.suite or "nominal")
+                            progress=not a.quiet, scenarios=a.scenario, suite=a.suite or "nominal",
+                            executor=a.executor, address=a.address)
     except ValueError as exc:   # RunFolderError, or a selection that plans no cells
         raise UsageError(str(exc)) from None
     if not a.no_report:
@@ -205,6 +211,17 @@ def _read_baseline(path: Path) -> "Any":
     return base
 
 
+def run_check_selection(out: Path, jobs: int | None = None) -> dict[str, Any]:
+    """What ``bench check`` compares with the baseline: the quick profile's nominal cells and its
+    stress slice (``CHECK_SCENARIOS``), into ``out``.  ``python -m bench check --write-baseline``
+    regenerates the committed baseline from it."""
+    from .experiment import run_benchmark
+    from .profiles import CHECK_SCENARIOS
+    first = run_benchmark("quick", out, jobs=jobs, progress=False)
+    second = run_benchmark("quick", out, jobs=jobs, progress=False, scenarios=CHECK_SCENARIOS, suite="stress")
+    return {"failed": first["failed"] + second["failed"]}
+
+
 def cmd_check(a: argparse.Namespace) -> int:
     import shutil
 
@@ -213,15 +230,30 @@ def cmd_check(a: argparse.Namespace) -> int:
     if a.jobs is not None and a.jobs < 1:
         raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
     baseline = Path(a.baseline) if a.baseline else DEFAULT_BASELINE
+    if a.write_baseline:
+        import shutil
+        if a.run_dir is not None:
+            raise UsageError("--write-baseline runs the check's own selection; give no RUN_DIR")
+        scratch = Path(tempfile.mkdtemp(prefix="bench-baseline-"))
+        try:
+            res = run_check_selection(scratch, a.jobs)
+            if res["failed"]:
+                print(f"check: cells failed: {', '.join(res['failed'])}; baseline not written", file=sys.stderr)
+                return 1
+            from .io import atomic_write_text
+            atomic_write_text(baseline, (scratch / "metrics.csv").read_text(encoding="utf-8"))
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+        print(f"wrote {baseline}")
+        return 0
     if not baseline.is_file():
         raise UsageError(f"baseline {baseline} not found")
     base = _read_baseline(baseline)
     scratch = None
     try:
         if a.run_dir is None:
-            from .experiment import run_benchmark
             run_dir = scratch = Path(tempfile.mkdtemp(prefix="bench-check-"))
-            res = run_benchmark("quick", run_dir, jobs=a.jobs, progress=False)
+            res = run_check_selection(run_dir, a.jobs)
             if res["failed"]:
                 print(f"check: cells failed: {', '.join(res['failed'])}", file=sys.stderr)
                 return 1

@@ -324,7 +324,7 @@ def _check_folder(out: Path, profile: Profile) -> None:
 def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | None = None,
                   controllers: Iterable[str] | None = None, seeds: int | None = None, jobs: int | None = None,
                   progress: bool = True, scenarios: Iterable[str] | None = None,
-                  suite: str = "nominal") -> dict[str, Any]:
+                  suite: str = "nominal", executor: str = "local", address: str | None = None) -> dict[str, Any]:
     """Run (or resume) the selected cells into ``out``; then write metrics.csv.  Returns a summary
     ``{"ran": n, "skipped": n, "failed": [...], "wall_s": s}``."""
     profile = get_profile(profile_name)
@@ -338,11 +338,20 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
         probe.unlink()
     except OSError as exc:
         raise RunFolderError(f"--out {out} is not writable: {exc}") from exc
+    if executor not in ("local", "ray"):
+        raise RunFolderError(f"unknown executor {executor!r}; allowed: ['local', 'ray']")
+    if executor == "ray":
+        from .executors import ray_available
+        if not ray_available():
+            raise RunFolderError("--executor ray needs Ray: pip install -c constraints.txt -e '.[ray]'")
+    elif address is not None:
+        raise RunFolderError("--address goes with --executor ray")
     with locked(out):
-        return _run_locked(profile, cells, out, jobs, progress)
+        return _run_locked(profile, cells, out, jobs, progress, executor, address)
 
 
-def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None, progress: bool) -> dict[str, Any]:
+def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None, progress: bool,
+                executor: str = "local", address: str | None = None) -> dict[str, Any]:
     clean_temporaries(out)
     (out / "cells").mkdir(exist_ok=True)
     cfg_path = out / "config.json"
@@ -367,10 +376,14 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     failed: list[tuple[str, str]] = []
     bar = _progress(len(cells), len(cells) - len(todo), progress)
     tasks = _tasks(todo)
-    if jobs > 1:
+    if jobs > 1 and executor == "local":
         _warm_up(todo)
     try:
-        if jobs == 1:
+        if executor == "ray":
+            from .executors import run_tasks_ray
+            run_tasks_ray(tasks, profile.name, out, external, AGENTS_DIR, jobs, address,
+                          lambda cell, err: _tick(bar, cell, err, failed, out))
+        elif jobs == 1:
             for task in tasks:
                 for cell, err in _worker(task, profile.name, str(out), external):
                     _tick(bar, cell, err, failed, out)

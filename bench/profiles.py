@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Profile", "PROFILES", "get_profile", "case_names", "controller_names", "controller_entry",
+__all__ = ["Profile", "PROFILES", "CHECK_SCENARIOS", "get_profile", "case_names", "controller_names", "controller_entry",
            "controllers_for_case"]
 
 
@@ -58,6 +58,12 @@ class Profile:
             cfg["seed"] = seed
         return cfg
 
+
+#: the stress-suite slice of the regression check (``bench check`` runs it with the quick profile
+#: besides the nominal cells): one scenario of every family, on the cases where it applies
+CHECK_SCENARIOS = ("siso/mismatch-gain-1.3", "siso/noise-1", "siso/input-step-0.05", "siso/output-step-10",
+                   "siso/setpoints-high", "mimo/mismatch-k11-1.02", "mimo/input-drift-0.05", "hvac/mismatch-ua-0.8",
+                   "hvac/noise-1", "plant_change/change-gain-0.5")
 
 PROFILES = {
     "quick": Profile("quick", seeds=1,

@@ -1,0 +1,102 @@
+"""Where the cells of a run execute: the local process pool (default) or Ray tasks on a cluster.
+
+Both take the same tasks (cells that share one design, :func:`bench.experiment._tasks`) and give the
+same results; the run folder, its lock, resume and error semantics stay with the driver.  With Ray a
+task runs in a scratch folder on whichever node Ray picks — nodes need not share a file system —
+and returns its records, trajectories and any agents it trained; the driver writes them into the run
+folder (trajectory first, record last, each atomically) and into its agent cache.  Ray is imported
+only when it is selected (``pip install -e '.[ray]'``).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+__all__ = ["EXECUTORS", "run_tasks_ray", "ray_available"]
+
+EXECUTORS = ("local", "ray")
+
+
+def ray_available() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _remote_task(cells: list, profile_name: str, external: dict[str, str], agents_dir: str,
+                 cache: dict[str, bytes]) -> tuple[list, list[tuple[str, bytes, bytes]], dict[str, bytes]]:
+    """Run ``cells`` in a scratch run folder seeded with the driver's agent cache; returns the
+    per-cell errors, ``(cell id, trajectory bytes, record bytes)`` of the finished cells and the
+    agents trained here."""
+    from .experiment import _worker
+    from .runfolder import record_path, trajectory_path
+    tmp = Path(tempfile.mkdtemp(prefix="bench-ray-"))
+    try:
+        (tmp / agents_dir).mkdir()
+        for name, blob in cache.items():
+            (tmp / agents_dir / name).write_bytes(blob)
+        results = _worker(cells, profile_name, str(tmp), external)
+        done = [(c.id, trajectory_path(tmp, c.id).read_bytes(), record_path(tmp, c.id).read_bytes())
+                for c, err in results if err is None]
+        trained = {p.name: p.read_bytes() for p in (tmp / agents_dir).iterdir()
+                   if p.name not in cache and p.suffix == ".pt"}
+        return results, done, trained
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_tasks_ray(tasks: Iterable[list], profile_name: str, out: Path, external: dict[str, str], agents_dir: str,
+                  jobs: int | None, address: str | None, on_result: Callable[[Any, str | None], None]) -> None:
+    """Submit every task to Ray (a local instance with ``jobs`` CPUs when no ``address`` is given)
+    and hand each cell's outcome to ``on_result`` as its task completes."""
+    import ray
+
+    from .io import atomic_open
+    from .runfolder import record_path, trajectory_path
+    started = not ray.is_initialized()
+    if started:
+        kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+        if address:
+            kw["address"] = address
+        else:
+            kw["num_cpus"] = jobs or os.cpu_count() or 1
+        ray.init(**kw)
+    try:
+        cache_dir = out / agents_dir
+        cache = {p.name: p.read_bytes() for p in cache_dir.glob("*.pt")} if cache_dir.is_dir() else {}
+        cache_ref = ray.put(cache)
+        remote = ray.remote(num_cpus=1, max_retries=0)(_remote_task)
+        pending = {remote.remote(t, profile_name, external, agents_dir, cache_ref): t for t in tasks}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            ref = ready[0]
+            task = pending.pop(ref)
+            try:
+                results, done, trained = ray.get(ref)
+            except Exception as exc:  # the task itself died (node lost, out of memory, …)
+                for cell in task:
+                    on_result(cell, f"Ray task failed: {type(exc).__name__}: {exc}")
+                continue
+            for name, blob in trained.items():
+                if not (cache_dir / name).exists():
+                    with atomic_open(cache_dir / name, "wb") as fh:
+                        fh.write(blob)
+            written = {cid for cid, _, _ in done}
+            for cid, traj, rec in done:
+                with atomic_open(trajectory_path(out, cid), "wb") as fh:
+                    fh.write(traj)
+                with atomic_open(record_path(out, cid), "wb") as fh:   # last: the cell is finished now
+                    fh.write(rec)
+                err = out / "errors" / f"{cid}.txt"
+                if err.exists():
+                    err.unlink()
+            for cell, err in results:
+                on_result(cell, err if err is not None or cell.id in written else "result not returned")
+    finally:
+        if started:
+            ray.shutdown()

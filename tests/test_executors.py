@@ -1,0 +1,91 @@
+"""The Ray executor (issue 16): same metrics as the local pool, resumable after the driver is
+killed, a one-line error without Ray."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from bench.cli import main
+from bench.experiment import run_benchmark
+
+ROOT = Path(__file__).resolve().parents[1]
+SELECTION = dict(cases=["siso", "plant_change"], controllers=["pid", "lmpc"], seeds=2)
+ARGS = ["--profile", "quick", "--case", "siso", "--case", "plant_change", "--controller", "pid",
+        "--controller", "lmpc", "--seeds", "2", "--quiet", "--no-report"]
+
+pytestmark = pytest.mark.skipif(not __import__("bench.executors").executors.ray_available(),
+                                reason="Ray is not installed (pip install -e '.[ray]')")
+
+
+def _comparable(path: Path) -> pd.DataFrame:
+    df = pd.read_csv(path)
+    df = df[~df.metric.str.contains(r"_us_|_s$", regex=True)]
+    return df.sort_values(["case", "scenario", "controller", "seed", "metric"]).reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("exec") / "local"
+    assert run_benchmark("quick", out, jobs=2, progress=False, **SELECTION)["failed"] == []
+    return out
+
+
+def test_ray_gives_the_local_pools_metrics(local_run, tmp_path):
+    out = tmp_path / "ray"
+    res = run_benchmark("quick", out, jobs=2, progress=False, executor="ray", **SELECTION)
+    assert res["failed"] == [] and res["ran"] == 8
+    pd.testing.assert_frame_equal(_comparable(out / "metrics.csv"), _comparable(local_run / "metrics.csv"))
+
+
+def _descendants(pid: int) -> set[int]:
+    parents = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parents[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    out, frontier = set(), {pid}
+    while frontier:
+        frontier = {c for c, p in parents.items() if p in frontier} - out
+        out |= frontier
+    return out
+
+
+def test_killed_ray_driver_resumes(local_run, tmp_path):
+    out = tmp_path / "killed"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "bench", "run", *ARGS, "--executor", "ray", "--jobs", "2",
+                          "--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "cells").glob("*.json"))) < 2 if (out / "cells").is_dir() \
+            else time.time() < deadline:
+        time.sleep(0.5)
+        if p.poll() is not None:
+            break
+    kids = _descendants(p.pid)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=60)
+    for k in kids:  # the local Ray instance the driver started
+        try:
+            os.kill(k, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    res = run_benchmark("quick", out, jobs=2, progress=False, executor="ray", **SELECTION)
+    assert res["failed"] == [] and res["skipped"] + res["ran"] == 8
+    pd.testing.assert_frame_equal(_comparable(out / "metrics.csv"), _comparable(local_run / "metrics.csv"))
+
+
+def test_ray_missing_is_one_line_naming_the_extra(monkeypatch, tmp_path, capsys):
+    import bench.executors
+    monkeypatch.setattr(bench.executors, "ray_available", lambda: False)
+    assert main(["run", *ARGS, "--executor", "ray", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "[ray]" in err
