@@ -54,9 +54,13 @@ def register_plant(cls: "type[Plant]") -> "type[Plant]":
 
 
 def register_case(name: str, build: "Callable[[int], Case]", *, env_id: str | None = None,
-                  replace: bool = False) -> CaseEntry:
+                  max_episode_steps: int | None = 200, replace: bool = False) -> CaseEntry:
     """Register case ``name`` (``build(seed) -> Case``) and, with ``env_id``, its gymnasium
-    environment (``gymnasium.make(env_id)`` then builds ``ProcessControlEnv(case=name)``)."""
+    environment (``gymnasium.make(env_id)`` then builds ``ProcessControlEnv(case=name,
+    time_limit="wrapper")``).  ``max_episode_steps`` goes into the gymnasium spec: the training
+    episode length that gymnasium's ``TimeLimit`` wrapper enforces (the paper's 200, §8.1 — give
+    the case's ``episode_steps`` when it differs; ``gymnasium.make(env_id, max_episode_steps=N)``
+    overrides it, see ``plants.env.ProcessControlEnv``)."""
     if not isinstance(name, str) or not name or "/" in name or "__" in name:
         raise ValueError(f"case name must be a non-empty string without '/' or '__', got {name!r}")
     if name in CASES and not replace:
@@ -69,7 +73,8 @@ def register_case(name: str, build: "Callable[[int], Case]", *, env_id: str | No
             raise ValueError(f"gymnasium id {env_id!r} is already registered")
         ENV_IDS[name] = env_id
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="plants.env:ProcessControlEnv", kwargs={"case": name})
+            gym.register(id=env_id, entry_point="plants.env:ProcessControlEnv", max_episode_steps=max_episode_steps,
+                         kwargs={"case": name, "time_limit": "wrapper"})
     return entry
 
 

@@ -28,6 +28,27 @@ def test_evaluation_scenarios_are_as_specified():
     assert pc.plant.params["gain"] == 0.05  # nominal plant unchanged
 
 
+def test_plant_change_with_parameter_changes():
+    """``PlantChange.params`` (a pole change) next to ``gain_factor``; the gain-only form is unchanged."""
+    import dataclasses
+
+    from plants import PlantChange
+    pc = make_case("plant_change")
+    assert PlantChange(3000, 2.0) == pc.events[0] and pc.events[0].params is None
+    assert pc.describe()["events"] == [(3000, 2.0)]
+    case = dataclasses.replace(pc, events=(PlantChange(1000, params={"pole": 0.7}),
+                                           PlantChange(2000, gain_factor=0.5, params={"pole": 0.5})))
+    assert case.plant_at(999).params == {"gain": 0.05, "pole": 0.6}
+    assert case.plant_at(1000).params == {"gain": 0.05, "pole": 0.7}
+    assert case.plant_at(2000).params == {"gain": 0.025, "pole": 0.5}
+    by_step = case.plants_by_step()
+    assert [t for t, _ in by_step] == [0, 1000, 2000]
+    assert [p.params for _, p in by_step] == [case.plant_at(t).params for t, _ in by_step]
+    assert case.describe()["events"] == [(1000, 1.0, {"pole": 0.7}), (2000, 0.5, {"pole": 0.5})]
+    with pytest.raises(ValueError, match="pole"):
+        PlantChange(0, params={"pole": 1.2}).apply(pc.plant)
+
+
 @pytest.mark.parametrize("name", ["siso", "mimo", "hvac", "plant_change"])
 def test_every_evaluation_setpoint_is_reachable_at_steady_state(name):
     case = make_case(name)
@@ -82,6 +103,70 @@ def test_check_env_passes_in_eval_mode_and_with_disturbances():
     env = ProcessControlEnv("hvac", include_disturbances=True)
     obs, _ = env.reset(seed=1)
     assert obs.shape == (5,)
+
+
+def test_heating_coil_defaults_are_the_projects_ddpg_settings_and_the_papers_stay_available():
+    env = ProcessControlEnv("hvac")      # eq. 17 and the measured disturbances in the state
+    assert env.reward_name == "linear" and env.include_d and env.observation_space.shape == (5,)
+    assert gym.make("ProcessControl/HeatingCoil-v0").observation_space.shape == (5,)
+    paper = ProcessControlEnv("hvac", reward="case", include_disturbances=False)   # the paper's eq. 18, ⟨y, y_sp⟩
+    assert paper.reward_name == "polar" == make_case("hvac").reward and paper.observation_space.shape == (2,)
+    assert ProcessControlEnv("siso", reward="case").reward_name == "linear" and not ProcessControlEnv("siso").include_d
+
+
+def test_normalized_actions_map_affinely_to_the_bounds():
+    env = ProcessControlEnv("mimo", normalize_actions=True)
+    assert env.action_space.low.tolist() == [-1, -1] and env.action_space.high.tolist() == [1, 1]
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([-1.0, 0.5], dtype=np.float32))
+    assert info["u_applied"].tolist() == [0.0, 37.5] and not info["clipped"]
+    _, _, _, _, info = env.step(np.array([2.0, 0.0], dtype=np.float32))
+    assert info["clipped"] and info["u_raw"].tolist() == [75.0, 25.0] and info["u_applied"].tolist() == [50.0, 25.0]
+    for bad in (np.array([np.nan, 0.0]), np.array([1e308, 0.0]), np.array([0.0]), "a", None):
+        with pytest.raises(ValueError):
+            env.step(bad)
+    coil = ProcessControlEnv("hvac", normalize_actions=True)
+    coil.reset(seed=0)
+    assert coil.step(np.array([-1.0], dtype=np.float32))[4]["u_applied"].tolist() == [150.0]
+
+
+def test_plant_change_trains_on_the_siso_episodes():
+    a, b = gym.make("ProcessControl/PaperMachineChange-v0"), gym.make("ProcessControl/PaperMachine-v0")
+    oa, _ = a.reset(seed=5)
+    ob, _ = b.reset(seed=5)
+    for t in range(300):
+        u = np.array([10.0 + t % 40], dtype=np.float32)
+        ra, rb = a.step(u), b.step(u)
+        assert np.array_equal(ra[0], rb[0]) and ra[1:4] == rb[1:4]
+        if ra[2] or ra[3]:
+            assert np.array_equal(a.reset()[0], b.reset()[0])
+
+
+def test_render_rgb_array_and_bad_env_options():
+    env = ProcessControlEnv("mimo", render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img.shape == (32, 128, 3) and img.dtype == np.uint8 and img.any()
+    assert ProcessControlEnv("siso").render() is None
+    for kwargs in (dict(render_mode="human"), dict(time_limit="outer"), dict(normalize_actions="yes"),
+                   dict(max_steps=0), dict(hold_steps=1.5), dict(c="x"), dict(include_disturbances=1)):
+        with pytest.raises(ValueError):
+            ProcessControlEnv("siso", **kwargs)
+
+
+def test_registered_ids_leave_the_episode_limit_to_the_time_limit_wrapper():
+    spec = gym.spec("ProcessControl/Distillation-v0")
+    assert spec.max_episode_steps == 200 and spec.kwargs["time_limit"] == "wrapper"
+    env = gym.make("ProcessControl/Distillation-v0", max_episode_steps=260)
+    assert env.unwrapped.max_steps is None
+    assert gym.make("ProcessControl/Distillation-v0", max_steps=3).unwrapped.max_steps == 3   # explicit: inside
+    # eval mode through gymnasium.make: -1 lets the scenario's own end truncate
+    ev = gym.make("ProcessControl/PaperMachine-v0", mode="eval", max_episode_steps=-1)
+    ev.reset(seed=0)
+    n = 0
+    while not any(ev.step(np.array([16.0], dtype=np.float32))[2:4]):
+        n += 1
+    assert n + 1 == make_case("siso").n_steps
 
 
 def test_env_rewards_eq17_and_eq18():

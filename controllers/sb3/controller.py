@@ -1,0 +1,161 @@
+"""``SB3Controller``: a Stable-Baselines3 agent as a benchmark controller.
+
+``prepare()`` trains the configured algorithm (:mod:`controllers.sb3.config`) on the case's
+training episodes — or loads the model from the run's cache (``cache_dir``) — and extracts the
+deterministic policy once as a numpy forward pass (:mod:`controllers.sb3.policy`); ``act(m)`` is
+that forward pass on ``⟨y, y_sp[, d]⟩``, mapped from [−1, 1] to the input bounds.  No learning
+during the run (``learns_online = False``).
+
+A case that names a ``pretrain_case`` (``plant_change``: ``siso``, the same nominal plant and the
+same training sampler) is trained on that case's episodes, so its model is the pretrain case's
+one — loaded from the cache when the siso cell of the same seed ran first: on ``plant_change``
+the row is the *deployed* siso policy meeting the doubled gain without learning (paper case 4's
+question, asked of a policy that does not learn online).  Online continuation is not offered:
+SB3 owns its environment loop (``learn``), and continuing inside the bench's closed loop would
+mean driving its replay buffer and ``train()`` by hand.
+
+``SB3Controller.from_model(model, case)`` wraps a model trained elsewhere (e.g. on
+``gymnasium.make("ProcessControl/PaperMachine-v0", normalize_actions=True)``) for the bench.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from ..base import Controller, Measurement, check_measurement
+from .config import SB3Config
+from .policy import NumpyPolicy, from_model
+
+__all__ = ["SB3Controller"]
+
+
+class SB3Controller(Controller):
+    """A Stable-Baselines3 agent (TD3, SAC, DDPG, PPO, A2C, …) trained offline (module docstring)."""
+
+    name = "sb3"
+    config_class = SB3Config
+    deterministic = False
+    learns_online = False
+
+    def __init__(self, case: Any, config: SB3Config | None = None) -> None:
+        config = SB3Config() if config is None else config
+        super().__init__(case, config)
+        self.train_case_name = getattr(case, "pretrain_case", None) or case.name
+        from .train import env_settings, make_train_env
+        env = make_train_env(self._train_case(), config)    # validates the reward/state options now
+        self.env_settings = env_settings(env)
+        self.include_d = bool(env.include_d)
+        from plants.env import action_map
+        self._u_mid, self._u_half = action_map(case.plant)
+        self._normalized = bool(env.normalize_actions)     # the policy acts in [−1, 1], else in physical units
+        self.model: Any = None
+        self.policy: NumpyPolicy | None = None
+        self.train_info: dict[str, Any] = {}
+
+    @classmethod
+    def from_model(cls, model: Any, case: Any, config: SB3Config | None = None) -> "SB3Controller":
+        """A prepared controller acting with ``model``'s deterministic policy on ``case``.
+
+        The model's action space must be ``[−1, 1]`` (``normalize_actions=True``) or the plant's
+        bounds; its observation ``⟨y, y_sp⟩`` or ``⟨y, y_sp, d⟩`` (inferred from the shape)."""
+        plant = case.plant
+        n_obs = int(np.prod(model.observation_space.shape))
+        if n_obs not in (2 * plant.ny, 2 * plant.ny + plant.nd):
+            raise ValueError(f"the model observes {n_obs} values; case {case.name!r} gives ⟨y, y_sp⟩ = {2 * plant.ny}"
+                             + (f" or ⟨y, y_sp, d⟩ = {2 * plant.ny + plant.nd}" if plant.nd else ""))
+        include_d = n_obs != 2 * plant.ny
+        if config is None:
+            config = SB3Config(algo=type(model).__name__, include_disturbances=include_d if plant.nd else None)
+        self = cls(case, config)
+        lo, hi = (np.asarray(v, dtype=float) for v in (model.action_space.low, model.action_space.high))
+        if lo.shape != (plant.nu,):
+            raise ValueError(f"the model acts on {lo.shape} inputs, the plant has {plant.nu}")
+        if np.allclose(lo, -1.0) and np.allclose(hi, 1.0):
+            self._normalized = True
+        elif np.allclose(lo, plant.u_min, rtol=1e-6) and np.allclose(hi, plant.u_max, rtol=1e-6):
+            self._normalized = False
+        else:
+            raise ValueError(f"the model's action box [{lo.tolist()}, {hi.tolist()}] is neither [−1, 1] nor the "
+                             f"plant's bounds [{plant.u_min.tolist()}, {plant.u_max.tolist()}]")
+        self.include_d = include_d
+        self._install(model, {"algo": type(model).__name__, "from_model": True,
+                              "train_steps": int(getattr(model, "num_timesteps", 0)), "learning_curve": []})
+        return self
+
+    # --- design procedure -------------------------------------------------------------------
+    def prepare(self, progress: bool = False) -> dict[str, Any]:
+        """Train (or load from ``cache_dir``) the model; idempotent."""
+        if self.policy is not None:
+            return self.train_info
+        from .train import cache_lock, load_cached, save_cached, train_model
+        cfg = self.config
+        steps = cfg.steps_for(self.train_case_name)
+        key = cfg.training_key(self.train_case_name, steps, self.env_settings)
+        who = f"{cfg.algo.lower()}[{self.case.name} seed {cfg.seed}]"
+        if cfg.cache_dir:
+            with cache_lock(cfg.cache_dir, key):
+                got = load_cached(cfg.cache_dir, key, cfg, who)
+                if got is None:
+                    model, record = train_model(self._train_case(), cfg, steps, progress=progress, desc=who)
+                    record["saved_to"] = save_cached(cfg.cache_dir, key, model, record)
+                else:
+                    model, record = got
+        else:
+            model, record = train_model(self._train_case(), cfg, steps, progress=progress, desc=who)
+        info = {"profile": cfg.profile, "budget_steps": steps, "budget_scale": cfg.budget_scale, "cache_key": key,
+                "deployed": self.train_case_name != self.case.name}
+        self._install(model, {**info, **record})
+        return self.train_info
+
+    def _install(self, model: Any, record: dict[str, Any]) -> None:
+        self.model = model
+        self.policy = from_model(model)
+        n_obs = 2 * self.plant.ny + (self.plant.nd if self.include_d else 0)
+        if self.policy.n_in != n_obs:
+            raise ValueError(f"the model's policy takes {self.policy.n_in} inputs, the controller gives {n_obs}")
+        self.train_info = record
+
+    def _train_case(self) -> Any:
+        if self.train_case_name == self.case.name:
+            return self.case
+        import plants
+        return plants.make_case(self.train_case_name, seed=self.case.seed)
+
+    # --- closed loop ------------------------------------------------------------------------
+    def reset(self) -> None:
+        if self.policy is None:
+            raise RuntimeError("SB3Controller.prepare() must run before reset()/act()")
+
+    def observation(self, m: Measurement) -> np.ndarray:
+        """The environment's observation ``⟨y, y_sp[, d]⟩`` (float32) for measurement ``m``."""
+        if self.include_d:
+            d = np.asarray(m.d)
+            if d.shape != (self.plant.nd,):
+                raise ValueError(f"measurement d must have shape ({self.plant.nd},), got {d.shape}")
+            return np.concatenate((m.y, m.y_sp, d)).astype(np.float32)
+        return np.concatenate((m.y, m.y_sp)).astype(np.float32)
+
+    def act(self, m: Measurement) -> np.ndarray:
+        check_measurement(m, self.plant.ny)
+        if self.policy is None:
+            raise RuntimeError("SB3Controller.prepare() must run before act()")
+        a = self.policy(self.observation(m))
+        return self._u_mid + self._u_half * a if self._normalized else a
+
+    def describe(self) -> dict[str, Any]:
+        d = super().describe()
+        d["config"]["net_arch"] = list(self.config.net_arch)
+        d.update(algo=self.config.algo, env=self.env_settings, trained_on=self.train_case_name,
+                 steps=self.config.steps_for(self.train_case_name))
+        if self.model is not None:
+            import stable_baselines3
+            d["sb3_version"] = stable_baselines3.__version__
+        return d
+
+    def save(self, path: str) -> None:
+        """Save the trained SB3 model (``model.save``)."""
+        if self.model is None:
+            raise RuntimeError("nothing to save: prepare() has not run")
+        self.model.save(os.fspath(path))
