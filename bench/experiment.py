@@ -195,12 +195,20 @@ def run_cell(cell: Cell, profile_name: str, out: str, prepared: tuple[Any, float
               "wall_s": time.perf_counter() - t0,
               "trajectory": {"file": tpath.relative_to(out).as_posix(), "sha256": sha256_file(tpath)}}
     if cell.scenario != NOMINAL:
+        record.update(slim_scenario_record(cell, record))
         record["infeasible_segments"] = list(getattr(world, "infeasible", ()))
     atomic_write_json(record_path(Path(out), cell.id), record)   # last: the cell is finished now
     err = Path(out) / "errors" / f"{cell.id}.txt"
     if err.exists():
         err.unlink()
     return record
+
+
+def slim_scenario_record(cell: Cell, record: dict[str, Any]) -> dict[str, Any]:
+    """A scenario cell's controller is the nominal cell's (same design, same training): its record
+    names that cell instead of repeating the design record and learning curve."""
+    nominal = Cell(cell.case, cell.controller, cell.seed).id
+    return {"prepare": {"same_as": nominal}, "describe": {"same_as": nominal}}
 
 
 def prepare_cell(cell: Cell, profile: Profile, out: str | Path | None) -> tuple[Any, float]:
@@ -271,10 +279,14 @@ def _worker(cells: list[Cell], profile_name: str, out: str,
 
 
 def _tasks(cells: list[Cell]) -> list[list[Cell]]:
-    """Cells grouped by design (nominal first in each group); the groups in :func:`_cell_order`."""
+    """Cells grouped by design (nominal first in each group); the groups in :func:`_cell_order`.
+    A controller that learns during the run (on a case with plant changes) is prepared afresh for
+    every cell anyway, so its cells are tasks of their own and run in parallel."""
+    import plants
     groups: dict[tuple, list[Cell]] = {}
     for c in cells:
-        groups.setdefault(c.design, []).append(c)
+        online = controller_entry(c.controller).learns_online and bool(plants.make_case(c.case).events)
+        groups.setdefault(c.design + ((c.scenario,) if online else ()), []).append(c)
     tasks = [sorted(g, key=lambda c: c.scenario != NOMINAL) for g in groups.values()]
     return sorted(tasks, key=lambda g: _cell_order(g[0]))
 

@@ -69,6 +69,9 @@ class Plant:
     default_params: ClassVar[Mapping[str, float]] = {}
     #: parameters that :meth:`scaled_gain` multiplies
     gain_params: ClassVar[tuple[str, ...]] = ()
+    #: parameters that set the dynamics' speed (time constant, pole, heat transfer): what
+    #: :meth:`randomized` varies besides the gain
+    time_params: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
         merged = dict(self.default_params)
@@ -152,6 +155,15 @@ class Plant:
         if not np.isfinite(factor) or factor <= 0:
             raise ValueError(f"gain factor must be a positive finite number, got {factor!r}")
         return self.with_params(**{k: self.params[k] * factor for k in self.gain_params})
+
+    def randomized(self, rng: np.random.Generator, gain_spread: float, time_spread: float) -> "Plant":
+        """A copy for domain randomisation: the gain × U[1 − gain_spread, 1 + gain_spread] (one
+        factor, as :meth:`scaled_gain`), each of ``time_params`` × U[1 − time_spread, 1 + time_spread]."""
+        plant = self.scaled_gain(float(rng.uniform(1.0 - gain_spread, 1.0 + gain_spread))) if gain_spread else self
+        if time_spread and self.time_params:
+            f = rng.uniform(1.0 - time_spread, 1.0 + time_spread, len(self.time_params))
+            plant = plant.with_params(**{k: plant.params[k] * float(v) for k, v in zip(self.time_params, f)})
+        return plant
 
     # --- numeric helpers ---
     def step(self, x: np.ndarray, u: np.ndarray, d: np.ndarray | None = None,

@@ -44,6 +44,7 @@ class Distillation(Plant):
         "tau": 75.0, "k11": 0.878, "k12": -0.864, "k21": 1.0819, "k22": -1.0958,
     }
     gain_params: ClassVar[tuple[str, ...]] = ("k11", "k12", "k21", "k22")
+    time_params: ClassVar[tuple[str, ...]] = ("tau",)
 
     u_min: ClassVar[np.ndarray] = as_array([0.0, 0.0])
     u_max: ClassVar[np.ndarray] = as_array([50.0, 50.0])

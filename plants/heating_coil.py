@@ -57,6 +57,7 @@ class HeatingCoil(Plant):
     default_params: ClassVar[dict[str, float]] = {"c2": QUADRATIC_COEFFICIENTS["corrected"], "valve_gain": 1.0,
                                                   "ua_gain": 1.0}
     gain_params: ClassVar[tuple[str, ...]] = ("valve_gain",)
+    time_params: ClassVar[tuple[str, ...]] = ("ua_gain",)
 
     u_min: ClassVar[np.ndarray] = as_array([150.0])
     u_max: ClassVar[np.ndarray] = as_array([800.0])

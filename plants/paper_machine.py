@@ -38,6 +38,7 @@ class PaperMachine(Plant):
     disturbance_units: ClassVar[tuple[str, ...]] = ()
     default_params: ClassVar[dict[str, float]] = {"gain": 0.05, "pole": 0.6}
     gain_params: ClassVar[tuple[str, ...]] = ("gain",)
+    time_params: ClassVar[tuple[str, ...]] = ("pole",)
 
     u_min: ClassVar[np.ndarray] = as_array([0.0])
     u_max: ClassVar[np.ndarray] = as_array([100.0])

@@ -155,3 +155,44 @@ def test_scenarios_command_lists_the_grid(capsys):
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == len(scenario_names()) + 1 and "siso/mismatch-gain-1.3" in out[2]
     assert set(FAMILIES) <= {parse_scenario(line.split()[0])[1] for line in out[:-1]}
+
+
+# --- the DRL variant aimed at what the suite reveals: domain randomisation ----------------------------
+
+def test_randomized_plants_stay_inside_the_documented_range():
+    rng = np.random.default_rng(0)
+    for name, cls in plants.PLANTS.items():
+        nominal = cls()
+        for _ in range(50):
+            p = nominal.randomized(rng, 0.15, 0.15)
+            g = {k: p.params[k] / nominal.params[k] for k in nominal.gain_params}
+            assert len(set(np.round(list(g.values()), 12))) == 1 and 0.85 <= next(iter(g.values())) <= 1.15
+            for k in nominal.time_params:
+                assert 0.85 <= p.params[k] / nominal.params[k] <= 1.15
+    # the range holds none of the suite's mismatch levels
+    for n in GRID:
+        case, family, level = parse_scenario(n)
+        if family == "mismatch" and level[0] in ("gain", "pole", "tau", "valve", "ua"):
+            assert not 0.85 <= level[1] <= 1.15, n
+
+
+def test_domain_randomisation_draws_a_plant_per_training_episode_and_keeps_nominal_keys():
+    from controllers.ddpg.config import DDPGConfig
+    from plants.env import ProcessControlEnv
+    case = plants.make_case("siso")
+    env = ProcessControlEnv(case, mode="train", plant_sampler=lambda rng: case.plant.randomized(rng, 0.15, 0.15))
+    gains = set()
+    for s in range(5):
+        env.reset(seed=s)
+        gains.add(env._plant.params["gain"])
+    assert len(gains) == 5
+    plain = ProcessControlEnv(case, mode="train")
+    plain.reset(seed=0)
+    assert plain._plant is case.plant
+    # configurations without randomisation keep their cache keys (the pinned standard siso key)
+    assert DDPGConfig.for_case(case, profile="standard").training_key("siso", 60_000).endswith("aa48e4d901a7")
+    dr = controllers.make_controller("ddpg_dr", case, profile="standard")
+    assert dr.config.randomize_gain == 0.15 and dr.config.training_key("siso", 60_000) != \
+        DDPGConfig.for_case(case, profile="standard").training_key("siso", 60_000)
+    with pytest.raises(ValueError, match="randomize_gain"):
+        controllers.make_controller("ddpg", case, randomize_gain=0.7)

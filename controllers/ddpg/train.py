@@ -39,10 +39,18 @@ def noise_sigma_at(cfg, step: int, steps: int) -> float:
 
 
 def _make_env(case, cfg, reward: str):
+    """The training environment; with ``randomize_gain``/``randomize_time`` each episode's plant is
+    a random variation of the nominal one (domain randomisation; training episodes only)."""
     from plants.env import ProcessControlEnv
+    sampler = None
+    if cfg.randomize_gain or cfg.randomize_time:
+        nominal = case.plant
+
+        def sampler(rng):
+            return nominal.randomized(rng, cfg.randomize_gain, cfg.randomize_time)
     return ProcessControlEnv(case, mode="train", reward=reward, c=cfg.reward_c,
                              include_disturbances=cfg.include_disturbances,
-                             max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps)
+                             max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps, plant_sampler=sampler)
 
 
 def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed: int = SELECT_SEED) -> dict[str, float]:
