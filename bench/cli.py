@@ -216,10 +216,12 @@ def run_check_selection(out: Path, jobs: int | None = None) -> dict[str, Any]:
     stress slice (``CHECK_SCENARIOS``), into ``out``.  ``python -m bench check --write-baseline``
     regenerates the committed baseline from it."""
     from .experiment import run_benchmark
-    from .profiles import CHECK_SCENARIOS
-    first = run_benchmark("quick", out, jobs=jobs, progress=False)
-    second = run_benchmark("quick", out, jobs=jobs, progress=False, scenarios=CHECK_SCENARIOS, suite="stress")
-    return {"failed": first["failed"] + second["failed"]}
+    from .profiles import CHECK_EXTRA, CHECK_SCENARIOS
+    failed = run_benchmark("quick", out, jobs=jobs, progress=False)["failed"]
+    failed += run_benchmark("quick", out, jobs=jobs, progress=False, scenarios=CHECK_SCENARIOS, suite="stress")["failed"]
+    for case, ctrl in CHECK_EXTRA:
+        failed += run_benchmark("quick", out, jobs=jobs, progress=False, cases=[case], controllers=[ctrl])["failed"]
+    return {"failed": failed}
 
 
 def cmd_check(a: argparse.Namespace) -> int:

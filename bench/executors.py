@@ -28,19 +28,18 @@ def ray_available() -> bool:
     return True
 
 
-def _remote_task(cells: list, profile_name: str, external: dict[str, str], agents_dir: str,
+def _remote_task(worker: Callable, cells: list, profile_name: str, external: dict[str, str], agents_dir: str,
                  cache: dict[str, bytes]) -> tuple[list, list[tuple[str, bytes, bytes]], dict[str, bytes]]:
-    """Run ``cells`` in a scratch run folder seeded with the driver's agent cache; returns the
-    per-cell errors, ``(cell id, trajectory bytes, record bytes)`` of the finished cells and the
-    agents trained here."""
-    from .experiment import _worker
+    """Run ``cells`` with ``worker`` (the local pool's task function) in a scratch run folder
+    seeded with the driver's agent cache; returns the per-cell errors, ``(cell id, trajectory
+    bytes, record bytes)`` of the finished cells and the agents trained here."""
     from .runfolder import record_path, trajectory_path
     tmp = Path(tempfile.mkdtemp(prefix="bench-ray-"))
     try:
         (tmp / agents_dir).mkdir()
         for name, blob in cache.items():
             (tmp / agents_dir / name).write_bytes(blob)
-        results = _worker(cells, profile_name, str(tmp), external)
+        results = worker(cells, profile_name, str(tmp), external)
         done = [(c.id, trajectory_path(tmp, c.id).read_bytes(), record_path(tmp, c.id).read_bytes())
                 for c, err in results if err is None]
         trained = {p.name: p.read_bytes() for p in (tmp / agents_dir).iterdir()
@@ -50,10 +49,12 @@ def _remote_task(cells: list, profile_name: str, external: dict[str, str], agent
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run_tasks_ray(tasks: Iterable[list], profile_name: str, out: Path, external: dict[str, str], agents_dir: str,
-                  jobs: int | None, address: str | None, on_result: Callable[[Any, str | None], None]) -> None:
-    """Submit every task to Ray (a local instance with ``jobs`` CPUs when no ``address`` is given)
-    and hand each cell's outcome to ``on_result`` as its task completes."""
+def run_tasks_ray(worker: Callable, tasks: Iterable[list], profile_name: str, out: Path, external: dict[str, str],
+                  agents_dir: str, jobs: int | None, address: str | None,
+                  on_result: Callable[[Any, str | None], None]) -> None:
+    """Submit every task to Ray (a local instance with ``jobs`` CPUs when no ``address`` is given),
+    each run by ``worker(cells, profile_name, out, external)``, and hand each cell's outcome to
+    ``on_result`` as its task completes."""
     import ray
 
     from .io import atomic_open
@@ -71,7 +72,7 @@ def run_tasks_ray(tasks: Iterable[list], profile_name: str, out: Path, external:
         cache = {p.name: p.read_bytes() for p in cache_dir.glob("*.pt")} if cache_dir.is_dir() else {}
         cache_ref = ray.put(cache)
         remote = ray.remote(num_cpus=1, max_retries=0)(_remote_task)
-        pending = {remote.remote(t, profile_name, external, agents_dir, cache_ref): t for t in tasks}
+        pending = {remote.remote(worker, t, profile_name, external, agents_dir, cache_ref): t for t in tasks}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             ref = ready[0]

@@ -393,7 +393,7 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     try:
         if executor == "ray":
             from .executors import run_tasks_ray
-            run_tasks_ray(tasks, profile.name, out, external, AGENTS_DIR, jobs, address,
+            run_tasks_ray(_worker, tasks, profile.name, out, external, AGENTS_DIR, jobs, address,
                           lambda cell, err: _tick(bar, cell, err, failed, out))
         elif jobs == 1:
             for task in tasks:

@@ -185,6 +185,45 @@ def iae_bars_figure(df: pd.DataFrame, out: Path) -> Path | None:
     return _save(fig, out)
 
 
+def robustness_figure(df: pd.DataFrame, case: str, out: Path) -> Path | None:
+    """Heat map controller × scenario of the mean offset/ε on a log colour scale, the ε and 2ε
+    contours drawn between the cells, the value written in each."""
+    from matplotlib.colors import LogNorm
+
+    from .robustness import HOLD, NOMINAL, _scenarios
+    df = with_scenario(df)
+    sub = df[(df.case == case) & (df.metric == "offset_over_eps")]
+    if sub.empty or set(sub.scenario) <= {NOMINAL}:
+        return None
+    scen = _scenarios(sub)
+    ctrls = ordered(sub.controller, controller_names())
+    M = np.full((len(ctrls), len(scen)), np.nan)
+    for i, c in enumerate(ctrls):
+        for j, s in enumerate(scen):
+            v = sub[(sub.controller == c) & (sub.scenario == s)].value.to_numpy(dtype=float)
+            v = v[np.isfinite(v)]
+            if v.size:
+                M[i, j] = v.mean()
+    shown = np.clip(M, 1e-2, None)
+    fig, ax = plt.subplots(figsize=(1.0 + 0.62 * len(scen), 1.4 + 0.45 * len(ctrls)))
+    im = ax.imshow(shown, norm=LogNorm(vmin=1e-2, vmax=max(100.0, np.nanmax(shown))), cmap="viridis_r",
+                   aspect="auto")
+    if len(ctrls) > 1 and len(scen) > 1:
+        cs = ax.contour(np.arange(len(scen)), np.arange(len(ctrls)), np.nan_to_num(shown, nan=1e3),
+                        levels=[1.0, HOLD], colors=["white", "red"], linewidths=[1.0, 1.6])
+        ax.clabel(cs, fmt={1.0: "ε", HOLD: f"{HOLD:g}ε"}, fontsize=7)
+    for i in range(len(ctrls)):
+        for j in range(len(scen)):
+            if np.isfinite(M[i, j]):
+                ax.text(j, i, f"{M[i, j]:.2g}", ha="center", va="center", fontsize=6.5,
+                        color="white" if M[i, j] > 3 else "black")
+    ax.set_xticks(range(len(scen)), scen, rotation=60, ha="right", fontsize=7)
+    ax.set_yticks(range(len(ctrls)), [label_color(c)[0] for c in ctrls], fontsize=8)
+    fig.colorbar(im, ax=ax, label="offset/ε (mean over seeds, log)")
+    ax.set_title(f"{case}: offset/ε per scenario (white: ε, red: {HOLD:g}ε)", fontsize=9)
+    return _save(fig, out)
+
+
 def write_figures(run_dir: str | Path) -> list[Path]:
     """Every figure of the run folder (registers the run's external controllers for their labels)."""
     from plants import make_case
@@ -211,7 +250,6 @@ def write_figures(run_dir: str | Path) -> list[Path]:
     made.append(learning_curves_figure(run_dir, fdir / LEARNING_CURVES))
     made.append(act_time_figure(df, fdir / "act_time.png"))
     made.append(iae_bars_figure(df, fdir / "iae_norm.png"))
-    from .robustness import robustness_figure
     for case in ordered(everything.case, case_names()):
         made.append(robustness_figure(everything, case, fdir / f"{case}_robustness.png"))
     return [p for p in made if p is not None]

@@ -22,7 +22,7 @@ from .check import with_scenario
 from .experiment import load_records
 from .figures import LEARNING_CURVES
 from .io import atomic_write_text, read_json
-from .report import fmt
+from .formatting import fmt
 
 __all__ = ["write_paper_report"]
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Profile", "PROFILES", "CHECK_SCENARIOS", "get_profile", "case_names", "controller_names", "controller_entry",
+__all__ = ["Profile", "PROFILES", "CHECK_SCENARIOS", "CHECK_EXTRA", "get_profile", "case_names", "controller_names", "controller_entry",
            "controllers_for_case"]
 
 
@@ -64,6 +64,9 @@ class Profile:
 CHECK_SCENARIOS = ("siso/mismatch-gain-1.3", "siso/noise-1", "siso/input-step-0.05", "siso/output-step-10",
                    "siso/setpoints-high", "mimo/mismatch-k11-1.02", "mimo/input-drift-0.05", "hvac/mismatch-ua-0.8",
                    "hvac/noise-1", "plant_change/change-gain-0.5")
+
+#: cells of controllers outside the nominal suite that the regression check runs too (quick profile)
+CHECK_EXTRA = (("siso", "td3"),)
 
 PROFILES = {
     "quick": Profile("quick", seeds=1,

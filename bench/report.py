@@ -2,7 +2,6 @@
 (and the IQM for DDPG), the plant-change table and the compute-cost table."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +13,7 @@ from .check import with_scenario
 from .experiment import load_records, missing_cells, register_known
 from .io import atomic_write_text, read_json
 from .profiles import case_names, controller_names, is_deterministic, ordered
+from .formatting import fmt
 from .stats import summarise
 
 __all__ = ["write_summary", "summary_tables", "fmt", "stat_table"]
@@ -41,15 +41,6 @@ def _has_events(case: str) -> bool:
     from plants import make_case
     return bool(make_case(case).events)
 
-
-def fmt(x: float, decimals: int = 3) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "—"
-    if isinstance(x, float) and math.isinf(x):
-        return "∞"
-    if abs(x) >= 1e5 or (abs(x) < 10 ** -decimals and x != 0):
-        return f"{x:.3g}"
-    return f"{x:.{decimals}f}"
 
 
 def _cell_text(s: dict[str, float], decimals: int, show_iqm: bool) -> str:

@@ -12,9 +12,10 @@ import pandas as pd
 
 from .check import with_scenario
 from .profiles import case_names, controller_names, ordered
+from .formatting import fmt
 from .stats import summarise
 
-__all__ = ["with_relative_iae", "robustness_tables", "headline", "robustness_figure", "HOLD", "summary_lines", "headline_table"]
+__all__ = ["with_relative_iae", "robustness_tables", "headline", "HOLD", "summary_lines", "headline_table"]
 
 NOMINAL = "nominal"
 #: a scenario is "held" when the mean offset over seeds is within this many ε
@@ -46,7 +47,6 @@ def _scenarios(sub: pd.DataFrame) -> list[str]:
 
 
 def _cell(values: np.ndarray, decimals: int) -> str:
-    from .report import fmt
     s = summarise(values)
     if s["n_finite"] == 0:
         return "—" if s["n"] == 0 else f"never ({int(s['n'])}/{int(s['n'])})"
@@ -120,47 +120,6 @@ def headline_table(df: pd.DataFrame) -> str:
     lines = [f"| controller | scenarios held within {HOLD:g}ε | fraction |", "|---|---|---|"]
     lines += [f"| {r.controller} | {r.held} of {r.scenarios} | {r.fraction:.2f} |" for r in h.itertuples()]
     return "\n".join(lines) + "\n"
-
-
-def robustness_figure(df: pd.DataFrame, case: str, out: Path) -> Path | None:
-    """Heat map controller × scenario of the mean offset/ε on a log colour scale, the ε and 2ε
-    contours drawn between the cells, the value written in each."""
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
-
-    from .figures import _save
-    from .profiles import label_color
-    df = with_scenario(df)
-    sub = df[(df.case == case) & (df.metric == "offset_over_eps")]
-    if sub.empty or set(sub.scenario) <= {NOMINAL}:
-        return None
-    scen = _scenarios(sub)
-    ctrls = ordered(sub.controller, controller_names())
-    M = np.full((len(ctrls), len(scen)), np.nan)
-    for i, c in enumerate(ctrls):
-        for j, s in enumerate(scen):
-            v = sub[(sub.controller == c) & (sub.scenario == s)].value.to_numpy(dtype=float)
-            v = v[np.isfinite(v)]
-            if v.size:
-                M[i, j] = v.mean()
-    shown = np.clip(M, 1e-2, None)
-    fig, ax = plt.subplots(figsize=(1.0 + 0.62 * len(scen), 1.4 + 0.45 * len(ctrls)))
-    im = ax.imshow(shown, norm=LogNorm(vmin=1e-2, vmax=max(100.0, np.nanmax(shown))), cmap="viridis_r",
-                   aspect="auto")
-    if len(ctrls) > 1 and len(scen) > 1:
-        cs = ax.contour(np.arange(len(scen)), np.arange(len(ctrls)), np.nan_to_num(shown, nan=1e3),
-                        levels=[1.0, HOLD], colors=["white", "red"], linewidths=[1.0, 1.6])
-        ax.clabel(cs, fmt={1.0: "ε", HOLD: f"{HOLD:g}ε"}, fontsize=7)
-    for i in range(len(ctrls)):
-        for j in range(len(scen)):
-            if np.isfinite(M[i, j]):
-                ax.text(j, i, f"{M[i, j]:.2g}", ha="center", va="center", fontsize=6.5,
-                        color="white" if M[i, j] > 3 else "black")
-    ax.set_xticks(range(len(scen)), scen, rotation=60, ha="right", fontsize=7)
-    ax.set_yticks(range(len(ctrls)), [label_color(c)[0] for c in ctrls], fontsize=8)
-    fig.colorbar(im, ax=ax, label="offset/ε (mean over seeds, log)")
-    ax.set_title(f"{case}: offset/ε per scenario (white: ε, red: {HOLD:g}ε)", fontsize=9)
-    return _save(fig, out)
 
 
 def summary_lines(df: pd.DataFrame) -> list[str]:

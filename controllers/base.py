@@ -34,10 +34,14 @@ class Measurement(NamedTuple):
 MEASUREMENT_LIMIT = 1e9
 
 
-def check_measurement(m: Measurement, ny: int) -> None:
+def check_measurement(m: Measurement, ny: int, nd: int | None = None, nx: int | None = None) -> None:
     """Raise ``ValueError`` for a NaN/inf, a value beyond ±``MEASUREMENT_LIMIT`` or a wrongly
-    shaped measurement or setpoint (validated at the boundary).  Fast path ≈ 0.6 µs (plain-float
-    checks), so every controller can afford it."""
+    shaped measurement or setpoint (validated at the boundary; ``nd``/``nx``: also the shapes of
+    the disturbance and state readings, for controllers that use them).  Fast path ≈ 0.6 µs
+    (plain-float checks), so every controller can afford it."""
+    for name, n in (("d", nd), ("x", nx)):
+        if n is not None and np.shape(getattr(m, name)) != (n,):
+            raise ValueError(f"measurement {name} must have shape ({n},), got {np.shape(getattr(m, name))}")
     try:
         y, sp = m.y.tolist(), m.y_sp.tolist()
         ok = (len(y) == ny and len(sp) == ny and np.ndim(m.y) == 1 and np.ndim(m.y_sp) == 1

@@ -86,7 +86,7 @@ def test_tolerances_tight_for_deterministic_loose_for_ddpg_none_for_wall_time():
     assert tolerance_for("lmpc", "iae").rel <= 1e-5
     assert tolerance_for("ddpg", "iae").rel >= 0.1
     assert tolerance_for("nmpc", "act_us_median") is None and tolerance_for("ddpg", "train_s") is None
-    base = pd.DataFrame([("siso", "pid", 0, "iae", 10.0)], columns=METRIC_COLUMNS)
+    base = pd.DataFrame([("siso", "nominal", "pid", 0, "iae", 10.0)], columns=METRIC_COLUMNS)
     assert compare(base.iloc[0:0], base)[0].why == "cell missing from the run"
 
 

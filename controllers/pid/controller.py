@@ -101,7 +101,7 @@ class PIDController(Controller):
 
     def _first_act(self, m: Measurement) -> np.ndarray:
         law = self._prepared_law()
-        check_measurement(m, self._ny)
+        check_measurement(m, self._ny, self.plant.nd)
         ys = np.asarray(m.y, dtype=float).tolist()
         rs = np.asarray(m.y_sp, dtype=float).tolist()
         law.start(ys, np.asarray(m.d, dtype=float) if self._has_d else None)
