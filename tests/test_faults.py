@@ -330,3 +330,10 @@ def test_absurd_measurements_are_refused_and_do_not_poison_the_state(name):
         with pytest.raises(ValueError, match="beyond"):
             ctrl.act(bad)
     assert np.all(np.isfinite(ctrl.act(good)))
+
+
+def test_nmpc_offers_no_qp_solver_that_cannot_work():
+    # sqpmethod with OSQP failed 93 of 600 hvac solves (IAE 414 against 24.9): not an option
+    with pytest.raises(ValueError, match="qpsol"):
+        controllers.make_controller("nmpc", "hvac", solver="sqpmethod", qpsol="osqp")
+    controllers.make_controller("nmpc", "hvac", solver="sqpmethod", qpsol="qrqp")

@@ -131,7 +131,9 @@ class NonlinearMPCConfig(MPCConfig):
     """:class:`MPCConfig` plus the NLP solver settings.
 
     solver          "ipopt" (interior point, default) or "sqpmethod" (CasADi's SQP with ``qpsol``)
-    qpsol           QP solver of sqpmethod: "qrqp" (CasADi's active-set, default) or "osqp", "qpoases"
+    qpsol           QP solver of sqpmethod: "qrqp" (CasADi's active-set, default) or "qpoases".  OSQP
+                    is not offered: as sqpmethod's QP solver it did not converge on most steps
+                    (hvac: 93 failed solves, IAE 414 against 24.9 with qrqp or IPOPT)
     tol             convergence tolerance (IPOPT ``tol``; sqpmethod ``tol_pr`` and ``tol_du``).
                     1e-8: IPOPT's default, and tight enough for lmpc/nmpc agreement on the
                     ill-conditioned column
@@ -152,8 +154,9 @@ class NonlinearMPCConfig(MPCConfig):
         super().validate(plant)
         if self.solver not in ("ipopt", "sqpmethod"):
             raise ValueError(f"nmpc solver must be 'ipopt' or 'sqpmethod', got {self.solver!r}")
-        if self.qpsol not in ("qrqp", "osqp", "qpoases"):
-            raise ValueError(f"nmpc qpsol must be 'qrqp', 'osqp' or 'qpoases', got {self.qpsol!r}")
+        if self.qpsol not in ("qrqp", "qpoases"):
+            raise ValueError(f"nmpc qpsol must be 'qrqp' or 'qpoases', got {self.qpsol!r}"
+                             + (" (OSQP does not converge inside sqpmethod here)" if self.qpsol == "osqp" else ""))
         if not 0 < self.tol < 1:
             raise ValueError(f"nmpc tol must lie in (0, 1), got {self.tol!r}")
         if not _whole(self.max_iter, 0):

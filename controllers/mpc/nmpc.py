@@ -124,8 +124,6 @@ class NonlinearMPC(MPCController):
             qp_opts: dict[str, Any] = {"error_on_fail": False}
             if cfg.qpsol == "qrqp":
                 qp_opts.update({"print_iter": False, "print_header": False, "print_info": False})
-            elif cfg.qpsol == "osqp":
-                qp_opts.update({"osqp": {"verbose": False, "eps_abs": cfg.tol, "eps_rel": cfg.tol}})
             elif cfg.qpsol == "qpoases":
                 qp_opts.update({"printLevel": "none"})
             opts.update({
