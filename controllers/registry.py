@@ -167,7 +167,10 @@ def _register_family(family: ControllerEntry, arg: str) -> ControllerEntry:
     for e in REGISTRY.values():
         if e.target == family.target and dict(e.options) == options:
             return e
-    return register_controller(f"{family.name}_{str(algo).lower()}", family.target, options=options)
+    used = {e.display_color for e in REGISTRY.values()}
+    colour = next((c for c in _PALETTE if c not in used), None)    # a colour no entry has yet
+    return register_controller(f"{family.name}_{str(algo).lower()}", family.target, options=options,
+                               color=colour, suites=family.suites)
 
 
 def _import_class(target: str) -> type[Controller]:
@@ -195,11 +198,13 @@ PAPER_AGENT = register_controller("ddpg", "controllers.ddpg:DDPGController").nam
 PAPER_AGENT_PRETRAINED = register_controller("ddpg_pretrained", "controllers.ddpg:DDPGController",
                                              options={"variant": "pretrained"}, color="tab:orange",
                                              needs_pretrain_case=True).name
-#: Stable-Baselines3 agents (controllers/sb3): ``sb3`` takes any algorithm (``algo=``, or
-#: ``--controller sb3:ALGO``); the three bench rows are SB3's off-policy continuous-action agents
-register_controller("sb3", "controllers.sb3:SB3Controller")
-register_controller("td3", "controllers.sb3:SB3Controller", options={"algo": "TD3"}, label="TD3 (SB3)", color="black")
+#: Stable-Baselines3 agents (controllers/sb3), the rows of ``--suite drl``: SB3's off-policy
+#: continuous-action agents.  ``sb3`` takes any algorithm (``algo=``, or ``--controller sb3:ALGO``)
+#: and is in no suite (its default, TD3, is the ``td3`` row)
+register_controller("sb3", "controllers.sb3:SB3Controller", color="tab:gray", suites=())
+register_controller("td3", "controllers.sb3:SB3Controller", options={"algo": "TD3"}, label="TD3 (SB3)", color="black",
+                    suites=("drl",))
 register_controller("sac", "controllers.sb3:SB3Controller", options={"algo": "SAC"}, label="SAC (SB3)",
-                    color="magenta")
+                    color="magenta", suites=("drl",))
 register_controller("sb3_ddpg", "controllers.sb3:SB3Controller", options={"algo": "DDPG"}, label="DDPG (SB3)",
-                    color="darkgoldenrod")
+                    color="darkgoldenrod", suites=("drl",))

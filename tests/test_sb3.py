@@ -50,6 +50,7 @@ def test_registered_names_and_attributes():
         assert not e.deterministic and not e.learns_online and not e.needs_pretrain_case
         assert make_controller(name, "siso", profile="quick").config.algo == algo
     assert REGISTRY["sb3"].target == "controllers.sb3:SB3Controller" and "algo" in REGISTRY["sb3"].config_fields()
+    assert all(REGISTRY[n].suites == ("drl",) for n in ("td3", "sac", "sb3_ddpg")) and REGISTRY["sb3"].suites == ()
     colours = [REGISTRY[n].display_color for n in ("td3", "sac", "sb3_ddpg")]
     taken = {"tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:cyan"}
     assert len(set(colours)) == 3 and not set(colours) & taken
@@ -59,7 +60,7 @@ def test_registered_names_and_attributes():
 def test_family_spec_resolves_any_box_algorithm():
     try:
         e = resolve("sb3:PPO")
-        assert e.name == "sb3_ppo" and dict(e.options) == {"algo": "PPO"}
+        assert e.name == "sb3_ppo" and dict(e.options) == {"algo": "PPO"} and e.suites == ()
         assert resolve("sb3:ppo") is e and resolve("sb3_ppo") is e
         assert make_controller("sb3:PPO", "siso", profile="quick").config.algo == "PPO"
         REGISTRY.pop("sb3_ppo")
