@@ -27,8 +27,8 @@ Actions: the policy acts on the [−1, 1] box of ``normalize_actions=True``.  SB
 DDPG squash to [−1, 1] and rescale to any Box themselves, so for them the environment's map is the
 same algorithm with other float rounding — which is enough to move a single seed: TD3 on siso,
 seed 0, 20 000 steps gives iae_norm 1.61 / offset 0.26 ε on the physical-unit environment (the
-issue-15 figures exactly) and 2.27 / 0.43 ε on the normalised one (the issue's three seeds span
-1.52–2.20 / 0.25–0.43).  ``normalize_actions=False`` trains on physical units.  No checkpoint
+issue-15 figures exactly) and 2.27 / 0.43 ε on the normalised one (seed 1 there: 1.64 / 0.28 ε;
+the issue's three seeds span 1.52–2.20 / 0.25–0.43).  ``normalize_actions=False`` trains on physical units.  No checkpoint
 selection: the model at the end of ``learn`` is the policy.
 
 Budgets (``BUDGETS``, environment steps per case and profile, × ``budget_scale``).  Rates with
