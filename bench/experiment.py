@@ -149,11 +149,12 @@ def _cell_order(cell: Cell) -> tuple:
 def external_controllers(cells: Iterable[Cell]) -> dict[str, str]:
     """``{name: "module:Class"}`` of the cells' controllers that are not the benchmark's own
     (recorded in config.json and re-registered in workers and by ``report``/``check``)."""
+    from controllers.registry import BUILTIN
     out = {}
     for c in cells:
         e = controller_entry(c.controller)
-        if not e.target.startswith("controllers."):
-            out[e.name] = e.target
+        if e.name not in BUILTIN:  # a user's module:Class, or a family entry such as sb3_ppo (by name)
+            out[e.name] = e.target if not e.target.startswith("controllers.") else e.name
     return out
 
 

@@ -100,6 +100,11 @@ def is_deterministic(controller: str) -> bool:
 
 def label_color(controller: str) -> tuple[str, str | None]:
     """Legend label and colour of a bench name (the name and no colour if it is not registered)."""
-    from controllers.registry import REGISTRY
+    from controllers.registry import REGISTRY, resolve
     e = REGISTRY.get(controller)
-    return (e.display_label, e.display_color) if e is not None else (controller, None)
+    if e is None:
+        try:  # a family entry (e.g. sb3_ppo) resolves by its name
+            e = resolve(controller)
+        except ValueError:
+            return controller, None
+    return e.display_label, e.display_color

@@ -8,7 +8,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["Measurement", "Controller", "check_measurement", "MEASUREMENT_LIMIT"]
+__all__ = ["Measurement", "Controller", "check_measurement", "check_field_types", "MEASUREMENT_LIMIT"]
 
 
 class Measurement(NamedTuple):
@@ -64,6 +64,31 @@ def check_measurement(m: Measurement, ny: int, nd: int | None = None, nx: int | 
         return  # every value within the limit, only their sum is not
     raise ValueError(f"measurement y and y_sp must be numpy arrays of shape ({ny},), got "
                      f"{type(m.y).__name__} {np.shape(m.y)}, {type(m.y_sp).__name__} {np.shape(m.y_sp)}")
+
+
+def check_field_types(config: Any) -> None:
+    """Every field of a configuration dataclass has the type its annotation names and every number
+    is finite — a NaN learning rate, a string where a count belongs — else one-line ``ValueError``
+    naming the field.  Annotations are read as text (``float | None``, ``int``, ``bool``, ``str``;
+    anything else must be a sequence of integers, e.g. layer sizes)."""
+    for f in dataclasses.fields(config):
+        v, kinds = getattr(config, f.name), str(f.type).replace(" ", "").split("|")
+        if v is None and "None" in kinds:
+            continue
+        if "float" in kinds:
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            want = "a finite number"
+        elif "int" in kinds:
+            ok, want = isinstance(v, int) and not isinstance(v, bool), "an integer"
+        elif "bool" in kinds:
+            ok, want = isinstance(v, bool), "True or False"
+        elif "str" in kinds:
+            ok, want = isinstance(v, str), "a string"
+        else:  # layer sizes
+            ok = isinstance(v, (tuple, list)) and all(isinstance(h, int) and not isinstance(h, bool) for h in v)
+            want = "a sequence of integers"
+        if not ok:
+            raise ValueError(f"{f.name} must be {want}{' or None' if 'None' in kinds else ''}, got {v!r}")
 
 
 class Controller:

@@ -198,6 +198,12 @@ PAPER_AGENT = register_controller("ddpg", "controllers.ddpg:DDPGController").nam
 PAPER_AGENT_PRETRAINED = register_controller("ddpg_pretrained", "controllers.ddpg:DDPGController",
                                              options={"variant": "pretrained"}, color="tab:orange",
                                              needs_pretrain_case=True).name
+#: the paper's DDPG trained with domain randomisation (gain and dynamics × U[0.85, 1.15] per training
+#: episode, a range that holds none of the stress suite's mismatch levels): the variant aimed at
+#: model mismatch; run it by name (it is in no default suite: its trainings are the nominal DDPG's again)
+register_controller("ddpg_dr", "controllers.ddpg:DDPGController",
+                    options={"randomize_gain": 0.15, "randomize_time": 0.15}, label="ddpg_dr", color="tab:brown",
+                    suites=("variants",))
 #: Stable-Baselines3 agents (controllers/sb3), the rows of ``--suite drl``: SB3's off-policy
 #: continuous-action agents.  ``sb3`` takes any algorithm (``algo=``, or ``--controller sb3:ALGO``)
 #: and is in no suite (its default, TD3, is the ``td3`` row)
@@ -208,3 +214,7 @@ register_controller("sac", "controllers.sb3:SB3Controller", options={"algo": "SA
                     color="magenta", suites=("drl",))
 register_controller("sb3_ddpg", "controllers.sb3:SB3Controller", options={"algo": "DDPG"}, label="DDPG (SB3)",
                     color="darkgoldenrod", suites=("drl",))
+
+#: the names registered by this module (everything else was added at run time: a user's
+#: ``module:Class`` or a ``family:ARG`` entry — the bench records those in the run folder)
+BUILTIN = frozenset(REGISTRY)

@@ -55,9 +55,10 @@ import dataclasses
 import functools
 import hashlib
 import json
-import math
 from dataclasses import dataclass
 from typing import Any
+
+from ..base import check_field_types
 
 __all__ = ["SB3Config", "BUDGETS", "DEFAULT_NOISE", "SB3_DEFAULT_NET_ARCH", "algorithm_class", "changes_from_sb3_defaults"]
 
@@ -147,7 +148,7 @@ class SB3Config:
     def __post_init__(self) -> None:
         if isinstance(self.net_arch, list):
             self.net_arch = tuple(self.net_arch)
-        self._check_types()
+        check_field_types(self)
         self.algo = algorithm_class(self.algo).__name__
         if self.profile not in BUDGETS:
             raise ValueError(f"unknown SB3 profile {self.profile!r}; allowed: {sorted(BUDGETS)}")
@@ -169,26 +170,6 @@ class SB3Config:
         if self.reward is not None and self.reward not in ("linear", "polar", "case"):
             raise ValueError(f"reward={self.reward!r} is unknown; allowed: ['case', 'linear', 'polar', None]")
 
-    def _check_types(self) -> None:
-        """Every field has its annotated type and every number is finite (one-line ValueError)."""
-        for f in dataclasses.fields(self):
-            v, kinds = getattr(self, f.name), str(f.type).replace(" ", "").split("|")
-            if v is None and "None" in kinds:
-                continue
-            if "float" in kinds:
-                ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                want = "a finite number"
-            elif "int" in kinds:
-                ok, want = isinstance(v, int) and not isinstance(v, bool), "an integer"
-            elif "bool" in kinds:
-                ok, want = isinstance(v, bool), "True or False"
-            elif "str" in kinds:
-                ok, want = isinstance(v, str), "a string"
-            else:  # net_arch
-                ok = isinstance(v, tuple) and all(isinstance(h, int) and not isinstance(h, bool) for h in v)
-                want = "a sequence of integers"
-            if not ok:
-                raise ValueError(f"{f.name} must be {want}{' or None' if 'None' in kinds else ''}, got {v!r}")
 
     # --- derived ---------------------------------------------------------------------------
     @property
