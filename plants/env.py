@@ -116,8 +116,11 @@ class ProcessControlEnv(gym.Env):
                  c: float = 1.0, eps: float | list[float] | None = None, include_disturbances: bool | None = None,
                  max_steps: int | None = None, hold_steps: int | None = None, case_seed: int = 0,
                  normalize_actions: bool = False, time_limit: str = "internal",
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, plant_sampler: Any = None) -> None:
         self.case = make_case(case, seed=case_seed) if isinstance(case, str) else case
+        #: train mode: ``plant_sampler(np_random) -> Plant`` draws each episode's plant (domain
+        #: randomisation, e.g. ``lambda rng: case.plant.randomized(rng, 0.15, 0.15)``); None: nominal
+        self.plant_sampler = plant_sampler
         plant = self.case.plant
         if mode not in ("train", "eval"):
             raise ValueError(f"mode={mode!r} is unknown; allowed: ['eval', 'train']")
@@ -191,7 +194,8 @@ class ProcessControlEnv(gym.Env):
             rows = steps if self.max_steps is not None else len(ep.d)
             self._sp = np.broadcast_to(self._setpoint, (rows, case.plant.ny))
             self._horizon = steps if self.max_steps is not None else math.inf
-            self._plants = [(0, case.plant)]
+            plant = case.plant if self.plant_sampler is None else self.plant_sampler(self.np_random)
+            self._plants = [(0, plant)]
         self._plant = self._plants[0][1]
         return self._obs(), self._info()
 
