@@ -50,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default: the profile's)")
     r.add_argument("--out", default=None, help="run folder (default results/<profile>)")
     r.add_argument("--jobs", type=int, default=None, help="worker processes (default: the cores available)")
+    r.add_argument("--budget-scale", type=float, default=None, metavar="K",
+                   help="multiply the training budgets of the controllers that have one (the SB3 rows) by K")
     r.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="local: a process pool (default); ray: Ray tasks (a local instance, or --address)")
     r.add_argument("--address", default=None, help="Ray cluster address (e.g. HOST:6379 after `ray start --head`)")
@@ -106,6 +108,8 @@ def cmd_run(a: argparse.Namespace) -> int:
         raise UsageError(f"--seeds must be ≥ 1, got {a.seeds}")
     if a.out is not None and not a.out.strip():
         raise UsageError("--out must name a folder, got an empty string")
+    if a.budget_scale is not None and not (math.isfinite(a.budget_scale) and 0 < a.budget_scale <= 1000):
+        raise UsageError(f"--budget-scale must be a number in (0, 1000], got {a.budget_scale}")
     out = a.out or os.path.join("results", a.profile)
     _resolve_controllers(a.controller)
     try:
@@ -113,7 +117,8 @@ def cmd_run(a: argparse.Namespace) -> int:
         res = run_benchmark(a.profile, out, cases=None if everything else a.case,
                             controllers=None if everything else a.controller, seeds=a.seeds, jobs=a.jobs,
                             progress=not a.quiet, scenarios=a.scenario, suite=a.suite or "nominal",
-                            executor=a.executor, address=a.address)
+                            executor=a.executor, address=a.address,
+                            overrides={"budget_scale": a.budget_scale} if a.budget_scale is not None else None)
     except ValueError as exc:   # RunFolderError, or a selection that plans no cells
         raise UsageError(str(exc)) from None
     if not a.no_report:

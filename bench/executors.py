@@ -28,7 +28,7 @@ def ray_available() -> bool:
     return True
 
 
-def _remote_task(worker: Callable, cells: list, profile_name: str, external: dict[str, str], agents_dir: str,
+def _remote_task(worker: Callable, cells: list, profile_name: Any, external: dict[str, str], agents_dir: str,
                  cache: dict[str, bytes]) -> tuple[list, list[tuple[str, bytes, bytes]], dict[str, bytes]]:
     """Run ``cells`` with ``worker`` (the local pool's task function) in a scratch run folder
     seeded with the driver's agent cache; returns the per-cell errors, ``(cell id, trajectory
@@ -49,7 +49,7 @@ def _remote_task(worker: Callable, cells: list, profile_name: str, external: dic
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def run_tasks_ray(worker: Callable, tasks: Iterable[list], profile_name: str, out: Path, external: dict[str, str],
+def run_tasks_ray(worker: Callable, tasks: Iterable[list], profile_name: Any, out: Path, external: dict[str, str],
                   agents_dir: str, jobs: int | None, address: str | None,
                   on_result: Callable[[Any, str | None], None]) -> None:
     """Submit every task to Ray (a local instance with ``jobs`` CPUs when no ``address`` is given),

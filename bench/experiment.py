@@ -166,7 +166,7 @@ def register_external(targets: dict[str, str]) -> None:
             resolve(target)
 
 
-def run_cell(cell: Cell, profile_name: str, out: str, prepared: tuple[Any, float] | None = None) -> dict[str, Any]:
+def run_cell(cell: Cell, profile_name: "Profile | str", out: str, prepared: tuple[Any, float] | None = None) -> dict[str, Any]:
     """Prepare (tune/train) and evaluate one cell; write its trajectory and record.
 
     ``prepared``: a controller already prepared for the cell's design (another scenario of the same
@@ -174,7 +174,7 @@ def run_cell(cell: Cell, profile_name: str, out: str, prepared: tuple[Any, float
     _single_thread()
     from .metrics import compute_metrics
     from .runner import run_closed_loop
-    profile = get_profile(profile_name)
+    profile = _as_profile(profile_name)
     t0 = time.perf_counter()
     if prepared is None:
         ctrl, prep_s = prepare_cell(cell, profile, out)
@@ -255,7 +255,7 @@ def _single_thread() -> None:
         torch.set_num_threads(1)
 
 
-def _worker(cells: list[Cell], profile_name: str, out: str,
+def _worker(cells: list[Cell], profile_name: "Profile | str", out: str,
             external: dict[str, str] | None = None) -> list[tuple[Cell, str | None]]:
     """Run a task: cells that share one design (case, controller, seed), the first one prepares
     the controller and the others reuse it (reset between runs) — unless it learns during the run,
@@ -266,7 +266,7 @@ def _worker(cells: list[Cell], profile_name: str, out: str,
         register_external(external or {})
     except Exception:
         return [(c, traceback.format_exc()) for c in cells]
-    profile = get_profile(profile_name)
+    profile = _as_profile(profile_name)
     for cell in cells:
         try:
             if prepared is None or getattr(prepared[0], "learns_online", False):
@@ -277,6 +277,11 @@ def _worker(cells: list[Cell], profile_name: str, out: str,
             prepared = None   # its state may be broken: the next cell builds a fresh one
             results.append((cell, traceback.format_exc()))
     return results
+
+
+def _as_profile(profile: Profile | str) -> Profile:
+    """Workers get the run's profile itself (with any ``overrides``), or a profile name."""
+    return get_profile(profile) if isinstance(profile, str) else profile
 
 
 def _tasks(cells: list[Cell]) -> list[list[Cell]]:
@@ -330,6 +335,9 @@ def _check_folder(out: Path, profile: Profile) -> None:
         if cfg.get("profile") != profile.name:
             raise RunFolderError(
                 f"{out} holds a run of profile {cfg.get('profile')!r}; use another --out for profile {profile.name!r}")
+        if cfg.get("overrides", {}) != profile.overrides:
+            raise RunFolderError(f"{out} holds a run with overrides {cfg.get('overrides', {})}; use another --out for "
+                                 f"{profile.overrides or 'none'}")
     elif out.is_dir() and any(out.iterdir()):
         raise RunFolderError(f"--out {out} is a non-empty folder that is not a run folder (no config.json)")
 
@@ -337,10 +345,13 @@ def _check_folder(out: Path, profile: Profile) -> None:
 def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | None = None,
                   controllers: Iterable[str] | None = None, seeds: int | None = None, jobs: int | None = None,
                   progress: bool = True, scenarios: Iterable[str] | None = None,
-                  suite: str = "nominal", executor: str = "local", address: str | None = None) -> dict[str, Any]:
+                  suite: str = "nominal", executor: str = "local", address: str | None = None,
+                  overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run (or resume) the selected cells into ``out``; then write metrics.csv.  Returns a summary
     ``{"ran": n, "skipped": n, "failed": [...], "wall_s": s}``."""
     profile = get_profile(profile_name)
+    if overrides:  # e.g. --budget-scale: a profile of its own, so that the run folder says so
+        profile = profile.with_overrides(overrides)
     cells = plan_cells(profile, cases, controllers, seeds, scenarios, suite)
     out = Path(out)
     _check_folder(out, profile)
@@ -374,6 +385,7 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
                                    for c in cells})
     external = {**cfg.get("external_controllers", {}), **external_controllers(cells)}
     cfg.update(profile=profile.name, profile_description=profile.description, controller_config=profile.config,
+               overrides=profile.overrides,
                external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
                versions=_versions(), code_version=_code_version())
     atomic_write_json(cfg_path, cfg)
@@ -394,15 +406,15 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     try:
         if executor == "ray":
             from .executors import run_tasks_ray
-            run_tasks_ray(_worker, tasks, profile.name, out, external, AGENTS_DIR, jobs, address,
+            run_tasks_ray(_worker, tasks, profile, out, external, AGENTS_DIR, jobs, address,
                           lambda cell, err: _tick(bar, cell, err, failed, out))
         elif jobs == 1:
             for task in tasks:
-                for cell, err in _worker(task, profile.name, str(out), external):
+                for cell, err in _worker(task, profile, str(out), external):
                     _tick(bar, cell, err, failed, out)
         else:
             with ProcessPoolExecutor(max_workers=jobs, initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
-                pending = {pool.submit(_worker, t, profile.name, str(out), external) for t in tasks}
+                pending = {pool.submit(_worker, t, profile, str(out), external) for t in tasks}
                 try:
                     while pending:
                         finished, pending = wait(pending, return_when=FIRST_COMPLETED)

@@ -49,9 +49,17 @@ class Profile:
     description: str
     config: dict[str, dict[str, Any]] = field(default_factory=dict)
 
+    #: options given to every controller whose configuration has the field (``--budget-scale``)
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "Profile":
+        import dataclasses
+        return dataclasses.replace(self, overrides={**self.overrides, **overrides})
+
     def controller_config(self, controller: str, seed: int) -> dict[str, Any]:
         fields = controller_entry(controller).config_fields()
-        cfg = dict(self.config.get(controller, {}))
+        cfg = {k: v for k, v in self.overrides.items() if k in fields}
+        cfg.update(self.config.get(controller, {}))
         if "profile" in fields:
             cfg.setdefault("profile", self.name)
         if "seed" in fields:
