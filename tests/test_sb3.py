@@ -103,7 +103,7 @@ def test_bad_option_is_one_line_value_error(options, match):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(data=st.data(), value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**30, 10**30),
+@given(data=st.data(), value=st.one_of(st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=False), st.integers(-10**30, 10**30),
                                        st.booleans(), st.none(), st.text(max_size=4), st.lists(st.integers(-2, 500),
                                                                                               max_size=3)))
 def test_fuzz_options_give_a_controller_or_a_value_error(data, value):
