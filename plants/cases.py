@@ -8,7 +8,7 @@ instead (paper §4, §8.1).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -33,10 +33,19 @@ class Segment:
 
 @dataclass(frozen=True)
 class PlantChange:
-    """At step ``t`` (from then on) the plant's gain is multiplied by ``gain_factor``."""
+    """At step ``t`` (from then on) the plant's gain is multiplied by ``gain_factor`` and then
+    the parameters in ``params`` (if any) are set to the values given (``Plant.with_params``;
+    absolute values, e.g. ``{"pole": 0.7}`` for the paper machine).  Without ``params`` it is
+    the gain change of case 4 exactly (``PlantChange(3000, 2.0)``)."""
 
     t: int
-    gain_factor: float
+    gain_factor: float = 1.0
+    params: Mapping[str, float] | None = None
+
+    def apply(self, plant: Plant) -> Plant:
+        """``plant`` after this change."""
+        plant = plant.scaled_gain(self.gain_factor)
+        return plant.with_params(**self.params) if self.params else plant
 
 
 @dataclass(frozen=True)
@@ -106,7 +115,7 @@ class Case:
         plant = self.plant
         for ev in self.events:
             if t >= ev.t:
-                plant = plant.scaled_gain(ev.gain_factor)
+                plant = ev.apply(plant)
         return plant
 
     def plants_by_step(self) -> list[tuple[int, Plant]]:
@@ -137,7 +146,8 @@ class Case:
             "name": self.name, "plant": self.plant.describe(), "eps": self.eps.tolist(), "seed": self.seed,
             "n_steps": self.n_steps, "x0": self.x0.tolist(), "reward": self.reward,
             "segments": [(s.start, s.stop, s.setpoint.tolist()) for s in self.segments],
-            "events": [(e.t, e.gain_factor) for e in self.events],
+            "events": [(e.t, e.gain_factor) if not e.params else (e.t, e.gain_factor, dict(e.params))
+                       for e in self.events],
         }
 
     def __repr__(self) -> str:

@@ -258,6 +258,118 @@ def test_learning_switch_statistics_mean_vs_abs():
         LearningSwitch(eps, 10, 0.5, 3.0, statistic="median")
 
 
+def _switched_off(**kw) -> LearningSwitch:
+    """A switch (ε = 0.1, window 20) that has turned learning off after tracking."""
+    sw = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, **kw)
+    for _ in range(40):
+        sw.update(np.array([2.0]), np.array([2.0]))
+    assert not sw.learning and sw.toggles == [(20, False)]
+    return sw
+
+
+def test_learning_switch_persistent_offset_turns_learning_back_on():
+    """Issue 17: a policy whose error settles at 2.7ε (below the 3ε large-error rule) — the large-error
+    rule alone never resumes learning; the persistent-offset rule does, within its window."""
+    ysp, held = np.array([2.0]), np.array([2.27])
+    old = _switched_off()
+    for _ in range(2000):
+        old.update(held, ysp)
+    assert not old.learning and old.mean_abs == pytest.approx(2.7)      # the bug: stuck off at 2.7ε
+    for window in (50, 100):
+        sw = _switched_off(persist_on=1.0, persist_window=window)
+        steps = next(k for k in range(1, 10 * window) if sw.update(held, ysp))
+        assert steps <= window and sw.toggles[-1] == (40 + steps, True) and sw.reasons[-1] == "persistent"
+    # an offset appearing right after the switch-off: on once the window (counted from the off) is full
+    sw = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, persist_on=1.0, persist_window=30)
+    for _ in range(20):
+        sw.update(ysp, ysp)
+    assert not sw.learning
+    steps = next(k for k in range(1, 300) if sw.update(held, ysp))
+    assert steps == 30
+
+
+def test_learning_switch_noise_inside_eps_does_not_turn_learning_on():
+    rng = np.random.default_rng(0)
+    ysp = np.array([2.0])
+    for window in (50, 100):
+        sw = _switched_off(persist_on=1.0, persist_window=window)
+        for _ in range(20 * window):
+            assert not sw.update(ysp + rng.uniform(-0.08, 0.08, 1), ysp)    # |e| ≤ 0.8ε
+        assert sw.toggles == [(20, False)]
+    # the large-error rule still works beside it, and the persistent rule is not needed for it
+    sw = _switched_off(persist_on=1.0, persist_window=1000)
+    steps = next(k for k in range(1, 100) if sw.update(np.array([2.5]), ysp))
+    assert sw.reasons[-1] == "large" and steps < 20
+    with pytest.raises(ValueError, match="persist_window"):
+        LearningSwitch(np.array([0.1]), 10, 0.5, 3.0, persist_window=0)
+
+
+def test_learning_switch_min_on_steps_prevents_flicker():
+    """An error of alternating sign hovering at the large-error threshold (|e| ≈ 3ε, running mean of
+    e ≈ 0): learning turns on and off again the next step; ``min_on_steps`` keeps each learning
+    period at least that long."""
+    ysp = np.array([2.0])
+
+    def run(min_on):
+        rng = np.random.default_rng(1)
+        sw = LearningSwitch(np.array([0.1]), window=10, off=0.5, on=3.0, min_steps=10, min_on_steps=min_on)
+        for _ in range(10):
+            sw.update(ysp, ysp)
+        assert not sw.learning
+        for k in range(1000):
+            sw.update(ysp + (1 if k % 2 else -1) * rng.uniform(0.29, 0.31, 1), ysp)
+        return sw
+
+    free, held = run(0), run(50)
+    periods = lambda sw: [t_off - t_on for (t_on, on), (t_off, _) in zip(sw.toggles[1:], sw.toggles[2:]) if on]
+    assert min(periods(free)) == 1 and len(free.toggles) > 50                 # flicker
+    assert periods(held) and min(periods(held)) >= 50 and len(held.toggles) < len(free.toggles) / 4
+
+
+def test_learning_switch_probe_tests_the_deterministic_policy():
+    """With exploration noise of ±10ε the running mean never falls below 0.5ε; a probe stops
+    learning every ``probe_every`` learning steps, and only the persistent rule decides at the end
+    of its window: a tracking policy stays off, one with an offset of 2ε resumes."""
+    rng = np.random.default_rng(3)
+    ysp = np.array([2.0])
+    noisy = lambda: ysp + 0.1 * (5.0 + 5.0 * rng.uniform(0, 1, 1))        # 5–10ε, never averages out
+    plain = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, persist_on=1.0,
+                           persist_window=30)
+    for _ in range(500):
+        assert plain.update(noisy(), ysp)
+    for policy_error, stays_off in ((0.0, True), (0.2, False)):
+        sw = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, persist_on=1.0,
+                            persist_window=30, probe_every=100)
+        for _ in range(100):
+            sw.update(noisy(), ysp)           # learning, noise on
+        assert not sw.learning and sw.toggles == [(100, False)] and sw.reasons == ["probe"]
+        for k in range(1, 31):                # noise off: the policy's own error
+            sw.update(ysp + policy_error, ysp)
+            if k < 30:
+                assert not sw.learning        # the large-error rule does not see the noisy steps before it
+        assert sw.learning != stays_off
+        if not stays_off:
+            assert sw.toggles[-1] == (130, True) and sw.reasons[-1] == "persistent"
+        else:
+            for _ in range(200):              # the probe passed: off as after any switch-off
+                assert not sw.update(ysp, ysp)
+            steps = next(k for k in range(1, 20) if sw.update(ysp + 1.0, ysp))   # a new error turns it on:
+            assert steps == 4 and sw.reasons[-1] == "persistent"                # 4·10ε/30 > 1ε
+    with pytest.raises(ValueError, match="probe_every"):
+        LearningSwitch(np.array([0.1]), 10, 0.5, 3.0, probe_every=100)
+
+
+def test_sample_recent_draws_only_the_latest_transitions():
+    cfg = DDPGConfig("quick", batch_size=8, replay_size=50, replay_filter=False)
+    agent = DDPGAgent(Scaling.for_plant(plants.make_case("siso").plant, False), cfg)
+    for i in range(70):                                  # wraps round the 50-row memory
+        agent.store(np.array([i, 0.0]), np.array([0.0]), float(i), np.array([i, 0.0]))
+    b = agent.sample_recent(4000, 15)
+    assert set(b.r.reshape(-1).tolist()) == set(float(i) for i in range(55, 70))
+    assert set(agent.sample_recent(2000, 1000).r.reshape(-1).tolist()) == set(float(i) for i in range(20, 70))
+    assert agent.learn(2, recent=15) == 2 and agent.updates == 2
+
+
 def _short_plant_change(n: int = 400, change: int = 200):
     case = plants.make_case("plant_change", seed=0)
     return dataclasses.replace(case, segments=plants.cases.segments_from([[2.0]], n), d=np.zeros((n + 1, 0)),

@@ -192,6 +192,92 @@ def test_lmpc_solves_through_the_public_osqp_update_path(monkeypatch: pytest.Mon
             assert np.max(np.abs(x - fresh(steps[t - 1][0]))) > 1.0, t
 
 
+@pytest.mark.parametrize("case_name", CASES)
+def test_lmpc_step_pieces_give_the_plain_formulas_bits(case_name: str) -> None:
+    """The step's fast paths (``ndarray.dot``, float-list bound tests, constants computed once, the
+    no-disturbance predictor, the state read-out) return exactly the bits of the plain formulas."""
+    from controllers.mpc.target import within
+    case = plants.make_case(case_name)
+    ctl = make_controller("lmpc", case)
+    ctl.prepare()
+    lm, nx, nu, nd = ctl.design.model, case.plant.nx, case.plant.nu, case.plant.nd
+    A, B, Bd = lm.A, lm.B, lm.Bd
+    c = lm.x_op + lm.f_op - A @ lm.x_op - B @ lm.u_op - Bd @ lm.d_op
+    Jx, Jr = ctl._target._lin[:2]
+    rng = np.random.default_rng(3)
+    same = lambda a, b: a.shape == b.shape and a.tobytes() == b.tobytes()
+    for _ in range(300):
+        x, u, d, w = (rng.normal(size=n) * 10.0 ** rng.uniform(-3, 3) for n in (nx, nu, nd, nx))
+        assert same(ctl._estimator.predict(x, u, d, d), A @ x + B @ u + Bd @ d + c)
+        k = -(Bd @ d + c + w)
+        r = rng.normal(size=nu) * 10.0
+        z = Jx @ k + Jr @ r
+        x_s, u_s, ok = ctl._target.solve(r, d, w)
+        if ok:
+            assert same(x_s, z[:nx]) and same(u_s, z[nx:])
+        for M in (ctl._Gx, ctl._Gu, ctl._tile, ctl._estimator.Phi, ctl._estimator.I_Phi):
+            v = rng.normal(size=M.shape[1])
+            assert same(M.dot(v), M @ v)
+        y = rng.normal(size=case.plant.ny)
+        m = Measurement(0, y, y, d, x)
+        ref = np.array(x, dtype=float)
+        ref[ctl._measure.out_idx] = y
+        assert same(ctl._measure(m), ref)
+    lo, hi = np.array([0.0, -1.0]), np.array([1.0, 1.0])
+    for v in ([0.0, -1.0], [1.0, 1.0], [0.5, 0.0], [-1e-300, 0.0], [0.5, 1.0 + 1e-16], [np.nan, 0.0], [0.5, np.inf]):
+        a = np.array(v)
+        assert within(a.tolist(), lo.tolist(), hi.tolist()) == bool((a >= lo).all() and (a <= hi).all()), v
+    from controllers.mpc import clip_into_bounds
+    from controllers.mpc.controller import _InputLimits
+    tol = np.array([1e-3, 2e-3])
+    limits = _InputLimits(lo, hi, tol)
+    for _ in range(2000):
+        u = np.where(rng.random(2) < 0.5, lo, hi) + rng.choice([0.0, 1.0, -1.0]) * rng.random(2) * 3e-3
+        (a, ok_a), (b, ok_b) = limits.clip(u), clip_into_bounds(u, lo, hi, tol)
+        assert ok_a == ok_b and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("du_max", [None, (0.5,)])
+def test_lmpc_answer_is_clipped_or_refused_as_clip_into_bounds_says(du_max, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An answer slightly outside the step's limits (within ``bound_tol``) is clipped, one further
+    outside counts as a failed solve: the decision and the input of :func:`clip_into_bounds`."""
+    from controllers.mpc import clip_into_bounds
+    case = plants.make_case("siso")
+    ctl = make_controller("lmpc", case, du_max=du_max)
+    ctl.prepare()
+    W, solve = ctl.design, ctl._solve
+    offsets = {50: 0.5, 51: 2.0, 52: -0.5, 53: -2.0}      # in units of the tolerance
+    seen = []
+
+    def patched(*args):
+        plan = solve(*args)
+        t = ctl._solves - 1
+        if plan is not None and t in offsets:
+            lo, hi = W.input_limits(ctl._u_last)
+            edge = hi if offsets[t] > 0 else lo
+            plan = plan.copy()
+            plan[0] = edge + offsets[t] * ctl._tol
+            u0, ok = clip_into_bounds(plan[0], lo, hi, ctl._tol)
+            seen.append((t, ok, u0, ctl._failures))
+        return plan
+    ctl._solve = patched
+    act = ctl.act
+    got = {}
+
+    def recording(m):
+        u = act(m)
+        got[m.t] = (u.copy(), ctl._failures)
+        return u
+    ctl.act = recording
+    run_closed_loop(case, ctl)
+    assert [(t, ok) for t, ok, _, _ in seen] == [(50, True), (51, False), (52, True), (53, False)]
+    for t, ok, u0, failures in seen:
+        u, f = got[t]
+        assert f == failures + (not ok)
+        if ok:
+            assert u.tobytes() == u0.tobytes()
+
+
 # --- bad input and failures ------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", MPCS)

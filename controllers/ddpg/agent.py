@@ -27,7 +27,7 @@ from plants.linear import static_gains
 
 from .config import DDPGConfig
 from .fast import FastDDPG
-from .networks import ReferenceDDPG, fold_policy
+from .networks import Batch, ReferenceDDPG, fold_policy
 from .noise import OUNoise
 from .replay import ReplayMemory
 
@@ -167,15 +167,40 @@ class LearningSwitch:
     Learning turns off when the window is full, at least ``min_steps`` learning steps have passed,
     ``m_off < off`` and the on-condition below does not hold (no flicker).  It turns back on (a plant change, a new setpoint) when the running mean
     absolute error ``mean(max_i |e_i|/ε_i) > on`` — with the noise off that is the policy's own
-    tracking error.  ``off < on`` gives hysteresis."""
+    tracking error.  ``off < on`` gives hysteresis.
+
+    Persistent offset (ours, ``persist_on`` not None): the large-error rule alone leaves a policy
+    whose noise-free error settles anywhere in ``(ε, on·ε]`` off for good (with exploration on,
+    ``m_off`` is a 100-step mean of an output that noise moves by several ε, so it falls below
+    ``off`` by chance; the noise-free offset shows only after learning stops).  With
+    ``persist_on``, learning also turns back on once it has been off for ``persist_window``
+    steps and the running mean of ``max_i |e_i|/ε_i`` over those steps — noise-free, after the
+    switch — exceeds ``persist_on`` (e.g. 1: the output holds outside the band on average).  The
+    off-period is then a test of the deterministic policy.  ``min_on_steps`` (ours, 0: none):
+    after learning turns back on, at least this many learning steps before it may turn off.
+
+    Probe (ours, ``probe_every`` not None, needs ``persist_on``): with exploration on, the output
+    of a plant with a larger gain moves by ≈ 10ε, and ``m_off < off`` may never hold although the
+    deterministic policy already tracks.  So after every ``probe_every`` learning steps (since the
+    start, a turn-on or the last probe) learning (and noise) stops for a test: for its first
+    ``persist_window`` steps only the persistent-offset rule decides — learning resumes if their
+    mean ``max_i |e_i|/ε_i`` exceeds ``persist_on``, else it stays off and the usual rules apply."""
 
     def __init__(self, eps: np.ndarray, window: int, off: float, on: float, min_steps: int = 0,
-                 enabled: bool = True, statistic: str = "mean") -> None:
+                 enabled: bool = True, statistic: str = "mean", persist_on: float | None = None,
+                 persist_window: int = 100, min_on_steps: int = 0, probe_every: int | None = None) -> None:
         if statistic not in ("mean", "abs"):
             raise ValueError(f"switch statistic {statistic!r} is unknown; allowed: ['abs', 'mean']")
+        if persist_window < 1:
+            raise ValueError(f"persist_window must be ≥ 1, got {persist_window!r}")
+        if probe_every is not None and (probe_every < 1 or persist_on is None):
+            raise ValueError(f"probe_every must be ≥ 1 and needs persist_on, got {probe_every!r}, {persist_on!r}")
+        self.probe_every = None if probe_every is None else int(probe_every)
         self.eps = np.asarray(eps, dtype=float)
         self.window, self.off, self.on, self.min_steps = int(window), float(off), float(on), int(min_steps)
         self.enabled, self.statistic = enabled, statistic
+        self.persist_on = None if persist_on is None else float(persist_on)
+        self.persist_window, self.min_on_steps = int(persist_window), int(min_on_steps)
         self.reset()
 
     def reset(self) -> None:
@@ -187,6 +212,10 @@ class LearningSwitch:
         self.steps_learning = 0
         self.toggles: list[tuple[int, bool]] = []
         self._t = 0
+        self._off_abs: collections.deque[float] = collections.deque(maxlen=self.persist_window)
+        self._since_on = 0            # learning steps since learning last turned back on
+        self.reasons: list[str] = []  # per toggle: "off", "probe", "large" (mean |e| > on) or "persistent"
+        self._probing = False         # in the first persist_window steps of a probe
 
     @property
     def mean_abs(self) -> float:
@@ -197,6 +226,20 @@ class LearningSwitch:
     def mean_signed(self) -> float:
         """``max_i |running mean of e_i| / ε_i``."""
         return float(np.max(np.abs(self._sum_sgn) / len(self._sgn))) if self._sgn else float("inf")
+
+    @property
+    def mean_abs_off(self) -> float:
+        """Running mean of ``max_i |e_i|/ε_i`` over the last ``persist_window`` steps since learning
+        turned off (``nan`` while learning)."""
+        return float(np.mean(self._off_abs)) if self._off_abs and not self.learning else float("nan")
+
+    def _toggle(self, learning: bool, reason: str) -> None:
+        self.learning = learning
+        self.toggles.append((self._t, learning))
+        self.reasons.append(reason)
+        self._off_abs.clear()
+        self._since_on = 0
+        self._probing = reason == "probe"
 
     def update(self, y: np.ndarray, y_sp: np.ndarray) -> bool:
         """Feed one measurement; returns whether learning is on for the next step."""
@@ -212,16 +255,31 @@ class LearningSwitch:
         self._t += 1
         if self.learning:
             self.steps_learning += 1
+            self._since_on += 1
+        else:
+            self._off_abs.append(a)
         if not self.enabled:
             return self.learning
         m_off = self.mean_signed if self.statistic == "mean" else self.mean_abs
+        re_on = len(self.toggles) > 0   # learning has been turned back on at least once
+        persist_full = self.persist_on is not None and len(self._off_abs) == self.persist_window
         if (self.learning and len(self._abs) == self.window and self.steps_learning >= self.min_steps
-                and m_off < self.off and self.mean_abs <= self.on):
-            self.learning = False
-            self.toggles.append((self._t, False))
+                and m_off < self.off and self.mean_abs <= self.on
+                and (not re_on or self._since_on >= self.min_on_steps)):
+            self._toggle(False, "off")
+        elif (self.learning and self.probe_every is not None and self._since_on >= self.probe_every
+              and self.steps_learning >= self.min_steps):
+            self._toggle(False, "probe")
+        elif not self.learning and self._probing and not persist_full:
+            pass                        # a probe's test window: only the persistent rule, at its end
         elif not self.learning and self.mean_abs > self.on:
-            self.learning = True
-            self.toggles.append((self._t, True))
+            self._toggle(True, "large")
+        elif (not self.learning and persist_full
+              and sum(self._off_abs) / self.persist_window > self.persist_on):
+            self._toggle(True, "persistent")
+        else:
+            if persist_full:
+                self._probing = False
         return self.learning
 
 
@@ -349,14 +407,31 @@ class DDPGAgent:
     def store(self, s: np.ndarray, a: np.ndarray, r: float, s2: np.ndarray) -> bool:
         return self.replay.add(s, a, r, s2)
 
-    def learn(self, n_updates: int = 1) -> int:
-        """``n_updates`` minibatch updates (Alg. 1 lines 13–24) if the replay holds a minibatch."""
+    def learn(self, n_updates: int = 1, recent: int | None = None) -> int:
+        """``n_updates`` minibatch updates (Alg. 1 lines 13–24) if the replay holds a minibatch.
+        ``recent`` (online runs, ``DDPGConfig.online_recent``): draw the minibatches from the
+        ``recent`` most recently stored transitions only (``None``: the whole memory, Alg. 1)."""
         if len(self.replay) < self.cfg.batch_size:
             return 0
         for _ in range(n_updates):
-            self.learner.update(self.replay.sample(self.cfg.batch_size))
+            if recent is None:
+                batch = self.replay.sample(self.cfg.batch_size)
+            else:
+                batch = self.sample_recent(self.cfg.batch_size, recent)
+            self.learner.update(batch)
         self.updates += n_updates
         return n_updates
+
+    def sample_recent(self, batch_size: int, recent: int) -> Batch:
+        """A uniform minibatch (with replacement) of the ``recent`` most recently stored transitions
+        (all of them if fewer), drawn from the replay memory's generator."""
+        rm = self.replay
+        k = min(int(recent), rm.size)
+        back = torch.randint(0, k, (batch_size,), generator=rm.generator)
+        idx = torch.remainder(rm.pos - 1 - back, rm.capacity)
+        x = rm.data.index_select(0, idx)
+        ns, nu = rm.ns, rm.nu
+        return Batch(s=x[:, :ns], a=x[:, ns:ns + nu], r=x[:, ns + nu:ns + nu + 1], s2=x[:, ns + nu + 1:])
 
     # --- persistence ------------------------------------------------------------------------
     def state_dict(self) -> dict:

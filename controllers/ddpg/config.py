@@ -14,9 +14,10 @@ Reinforcement Learning").  Every value the paper does not give is marked "ours".
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any
+
+from ..base import check_field_types
 
 __all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "BOOKKEEPING", "changes_from_table1"]
 
@@ -85,6 +86,11 @@ class DDPGConfig:
     # --- training budget (§4, §8.1) ----------------------------------------------------------
     train_steps: int = 300_000        # ours (the paper gives no E): env steps incl. warm-up
     updates_per_step: int = 1         # Alg. 1: one minibatch update per env step
+
+    # --- domain randomisation (ours; the stress suite's variant ``ddpg_dr``) ---------------------
+    randomize_gain: float = 0.0       # each training episode's plant: gain parameters × U[1 − r, 1 + r]
+    randomize_time: float = 0.0       #   and dynamics parameters (Plant.time_params) × U[1 − r, 1 + r];
+                                      #   0: the nominal plant only (Table 1)
     episode_steps: int | None = None  # §8.1: 200 (None → case.episode_steps)
     hold_steps: int | None = None     # §8.1: end after 5 steps within ε (None → case.hold_steps)
 
@@ -98,6 +104,14 @@ class DDPGConfig:
     switch_off: float = 0.5           # ours: learning off when the statistic < switch_off·ε
     switch_on: float = 3.0            # ours: learning back on when mean |y − y_sp| > switch_on·ε
     switch_min_steps: int = 200       # ours: learning steps before the switch may turn learning off
+    switch_persist_on: float | None = None  # ours: learning also back on when, learning off (noise off) for
+                                      #   switch_persist_window steps, mean |y − y_sp| over them > this·ε
+                                      #   (a persistent offset; None: only the switch_on rule, as before)
+    switch_persist_window: int = 100  # ours: window [steps] of that rule, counted from the switch-off
+    switch_min_on_steps: int = 0      # ours: learning steps after each turn-on before learning may stop again
+    switch_probe_every: int | None = None  # ours: after this many learning steps (since a turn-on or the last
+                                      #   probe), stop learning and noise to test the deterministic policy
+                                      #   (needs switch_persist_on; None: no probes)
 
     # --- online learning (cases with plant changes, paper case 4) -------------------------------
     online_warmup_steps: int = 200    # ours: random-action steps of the online run (≪ 50 000)
@@ -105,6 +119,8 @@ class DDPGConfig:
     online_noise_sigma: float | None = None  # None → noise_sigma
     pretrain_steps: int | None = None  # "pretrained" variant: steps on the pretrain case (None → train_steps)
     online_fresh_replay: bool = False  # "pretrained": start the online run with an empty replay memory (ours)
+    online_recent: int | None = None  # ours: online minibatches from the last N stored transitions only
+                                      #   (None: the whole replay memory, Alg. 1)
 
     # --- bookkeeping -------------------------------------------------------------------------
     checkpoint: str | None = None     # load this checkpoint instead of training (prepare())
@@ -151,30 +167,9 @@ class DDPGConfig:
         name = case if isinstance(case, str) else case.name
         return cls(profile, **{**CASE_PROFILES.get(profile, {}).get(name, {}), **overrides})
 
-    def _check_types(self) -> None:
-        """Every field has the type its annotation names, and every number is finite (a NaN or
-        inf learning rate, σ or time budget is refused here, with the field's name)."""
-        for f in dataclasses.fields(self):
-            v, kinds = getattr(self, f.name), str(f.type).replace(" ", "").split("|")
-            if v is None and "None" in kinds:
-                continue
-            if "float" in kinds:
-                ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                want = "a finite number"
-            elif "int" in kinds:
-                ok, want = isinstance(v, int) and not isinstance(v, bool), "an integer"
-            elif "bool" in kinds:
-                ok, want = isinstance(v, bool), "True or False"
-            elif "str" in kinds:
-                ok, want = isinstance(v, str), "a string"
-            else:  # hidden: two layer sizes
-                ok = isinstance(v, (tuple, list)) and all(isinstance(h, int) and not isinstance(h, bool) for h in v)
-                want = "a pair of integers"
-            if not ok:
-                raise ValueError(f"{f.name} must be {want}{' or None' if 'None' in kinds else ''}, got {v!r}")
 
     def _validate(self) -> None:
-        self._check_types()
+        check_field_types(self)
         for k in ("actor_weight_decay", "critic_weight_decay", "filter_tol", "final_init"):
             if getattr(self, k) < 0:
                 raise ValueError(f"{k} must be ≥ 0, got {getattr(self, k)!r}")
@@ -198,12 +193,14 @@ class DDPGConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         positive_int = ("batch_size", "replay_size", "updates_per_step", "switch_window", "online_updates_per_step",
+                        "switch_persist_window",
                         "select_episodes", "validate_episodes")
         for k in positive_int:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{k} must be a positive integer, got {v!r}")
-        for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps", "validate_every",
+        for k in ("train_steps", "warmup_steps", "online_warmup_steps", "switch_min_steps", "switch_min_on_steps",
+                  "validate_every",
                   "select_every", "validate_seed"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -225,6 +222,16 @@ class DDPGConfig:
             raise ValueError(f"switch_statistic={self.switch_statistic!r} is unknown; allowed: ['abs', 'mean']")
         if self.state_clip is not None and not (isinstance(self.state_clip, (int, float)) and self.state_clip > 0):
             raise ValueError(f"state_clip must be > 0 or None, got {self.state_clip!r}")
+        if self.switch_persist_on is not None and not self.switch_persist_on > 0:
+            raise ValueError(f"switch_persist_on must be > 0 or None, got {self.switch_persist_on!r}")
+        if self.switch_probe_every is not None and (self.switch_probe_every < 1 or self.switch_persist_on is None):
+            raise ValueError(f"switch_probe_every must be ≥ 1 and needs switch_persist_on, got "
+                             f"{self.switch_probe_every!r}, {self.switch_persist_on!r}")
+        if self.online_recent is not None and self.online_recent < 1:
+            raise ValueError(f"online_recent must be ≥ 1 or None, got {self.online_recent!r}")
+        for k in ("randomize_gain", "randomize_time"):
+            if not 0.0 <= getattr(self, k) < 0.5:
+                raise ValueError(f"{k} must lie in [0, 0.5), got {getattr(self, k)!r}")
         if not self.switch_off < self.switch_on:
             raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
 
@@ -233,13 +240,20 @@ class DDPGConfig:
                               "validate_episodes", "validate_seed", "max_train_seconds", "online_warmup_steps",
                               "online_updates_per_step",
                               "online_noise_sigma", "online_fresh_replay", "pretrain_steps", "learning_switch",
-                              "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps"})
+                              "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps",
+                              "switch_persist_on", "switch_persist_window", "switch_min_on_steps",
+                              "switch_probe_every", "online_recent"})
+
+    #: fields added after agents were cached: part of the key only when set, so that the keys of
+    #: every configuration without them (and their cached agents) stay what they were
+    KEYED_ONLY_IF_SET = frozenset({"randomize_gain", "randomize_time"})
 
     def training_key(self, case: str, steps: int) -> str:
         """A file-name-safe key for the agent offline training produces on ``case`` in ``steps``."""
         import hashlib
         import json
-        d = {k: v for k, v in self.to_dict().items() if k not in self.NOT_TRAINING}
+        d = {k: v for k, v in self.to_dict().items() if k not in self.NOT_TRAINING
+             and not (k in self.KEYED_ONLY_IF_SET and v == getattr(DDPGConfig, k))}
         d["train_steps"] = steps
         h = hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:12]
         return f"ddpg_{case}_seed{self.seed}_{h}"

@@ -168,7 +168,10 @@ class DDPGController(Controller):
         if self.online:
             self.switch = LearningSwitch(self.case.eps, cfg.switch_window, cfg.switch_off, cfg.switch_on,
                                          cfg.switch_min_steps, enabled=cfg.learning_switch,
-                                         statistic=cfg.switch_statistic)
+                                         statistic=cfg.switch_statistic, persist_on=cfg.switch_persist_on,
+                                         persist_window=cfg.switch_persist_window,
+                                         min_on_steps=cfg.switch_min_on_steps,
+                                         probe_every=cfg.switch_probe_every)
             self.agent.noise.reset()
             sigma = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
             self.agent.noise.sigma = sigma
@@ -183,7 +186,7 @@ class DDPGController(Controller):
             self._learn_s = 0.0
 
     def act(self, m: Measurement) -> np.ndarray:
-        check_measurement(m, self.plant.ny)
+        check_measurement(m, self.plant.ny, self.plant.nd if self.scaling.nd else None)
         if not self.online:
             return self.policy(m.y, m.y_sp, m.d if self.scaling.nd else None)
         sc = self.scaling
@@ -216,7 +219,7 @@ class DDPGController(Controller):
         elif learning:                                                  # §8.6: store and learn only while on
             if agent.store(s, sc.to_norm(u_applied), r, s2):
                 self._online_stored += 1
-            n = agent.learn(cfg.online_updates_per_step)
+            n = agent.learn(cfg.online_updates_per_step, recent=cfg.online_recent)
             self._online_updates += n
             if n:
                 self.policy = agent.refresh_policy(self.policy)

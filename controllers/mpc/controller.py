@@ -10,6 +10,11 @@ The step (:meth:`MPCController.act`), the same for both::
     u = its first input clipped into the step's hard limits, or — when the solve failed or the
     answer lies outside the bounds by more than ``bound_tol`` — the fallback plan's input,
     clipped likewise; u is recorded for the next estimate.
+
+The step runs every sample (tens of µs), so the code around the solvers avoids numpy's per-call
+overhead where that changes no result: the limits of a step without a rate bound are made once
+(``_InputLimits``), the bound tests run on float lists (:func:`controllers.mpc.target.within`),
+a state that is the output vector is copied in one call.
 """
 from __future__ import annotations
 
@@ -24,7 +29,7 @@ from ..base import Controller, Measurement, check_measurement
 from .config import MPCConfig
 from .design import MPCDesign, design_mpc
 from .estimation import DisturbanceEstimator, Predictor
-from .target import SteadyStateTarget
+from .target import SteadyStateTarget, within
 
 __all__ = ["MPCController", "MeasuredState", "FallbackPlan", "clip_into_bounds"]
 
@@ -45,15 +50,26 @@ class MeasuredState:
             idx.append(int(nz[0]))
         self.out_idx = np.array(idx, dtype=int)
         self.all_outputs = len(set(idx)) == self.nx
+        # the outputs are the states in order (siso, mimo): the state is a copy of y
+        self._y_is_x = idx == list(range(self.nx))
+        # where y goes in x: a slice when the outputs are consecutive states (hvac), else the index
+        lo = idx[0] if idx else 0
+        self._at: slice | np.ndarray = (slice(lo, lo + len(idx)) if idx == list(range(lo, lo + len(idx)))
+                                        else self.out_idx)
 
     def __call__(self, m: Measurement) -> np.ndarray:
+        if self._y_is_x:
+            x = np.array(m.y, dtype=float)
+            if x.shape != (self.nx,):
+                raise ValueError(f"measurement y must have shape ({self.nx},), got {x.shape}")
+            return x
         if self.all_outputs:
             x = np.empty(self.nx)
         else:
             x = np.array(m.x, dtype=float)
             if x.shape != (self.nx,):
                 raise ValueError(f"measurement x must have shape ({self.nx},), got {x.shape}")
-        x[self.out_idx] = m.y
+        x[self._at] = m.y
         return x
 
 
@@ -88,6 +104,26 @@ def clip_into_bounds(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, tol: n
     (then the answer is not trusted: the solve counts as failed)."""
     ok = bool((u >= u_min - tol).all() and (u <= u_max + tol).all())
     return np.minimum(np.maximum(u, u_min), u_max), ok
+
+
+class _InputLimits:
+    """The step's hard input limits (``MPCDesign.input_limits``), as arrays and as float lists,
+    with the clip tolerance on either side; the bounds alone (no rate bound, or no input applied
+    yet) are computed once."""
+
+    __slots__ = ("lo", "hi", "lo_l", "hi_l", "lo_tol", "hi_tol")
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, tol: np.ndarray) -> None:
+        self.lo, self.hi = lo, hi
+        self.lo_l, self.hi_l = lo.tolist(), hi.tolist()
+        self.lo_tol, self.hi_tol = (lo - tol).tolist(), (hi + tol).tolist()
+
+    def clip(self, u: np.ndarray) -> tuple[np.ndarray, bool]:
+        """``clip_into_bounds(u, lo, hi, tol)``, the same result, with the tests on floats."""
+        v = u.tolist()
+        if within(v, self.lo_l, self.hi_l):   # inside (tol ≥ 0): clipping leaves every bit of u
+            return u.copy(), True
+        return np.minimum(np.maximum(u, self.lo), self.hi), within(v, self.lo_tol, self.hi_tol)
 
 
 class MPCController(Controller):
@@ -134,6 +170,8 @@ class MPCController(Controller):
         self._measure = MeasuredState(self.plant, W.model.C)
         self._plan = FallbackPlan(W.N, self._nu)
         self._tol = self.config.bound_tol * (W.u_max - W.u_min)
+        self._box = _InputLimits(*W.input_limits(None), self._tol)   # the limits without a rate bound
+        self._rate_limited = W.du_max is not None
         self._clear_run_state()
         self.setup_s = time.perf_counter() - t0
         self._record = {"setup_s": self.setup_s, "horizon": W.N, **solver_info, **W.describe()}
@@ -165,8 +203,9 @@ class MPCController(Controller):
 
     # --- the step --------------------------------------------------------------------------
     def act(self, m: Measurement) -> np.ndarray:
-        self._check_prepared()
-        check_measurement(m, self._ny)
+        if self._record is None:
+            self._check_prepared()
+        check_measurement(m, self._ny, self.plant.nd, self.plant.nx)
         x = self._measure(m)
         d = np.asarray(m.d, dtype=float)
         w = self._estimator.update(x, d)
@@ -175,16 +214,18 @@ class MPCController(Controller):
             self._unreachable += 1
         self._solves += 1
         plan = self._solve(x, d, w, x_s, u_s)
-        lo, hi = self.design.input_limits(self._u_last)
+        u_last = self._u_last
+        lim = (self._box if u_last is None or not self._rate_limited
+               else _InputLimits(*self.design.input_limits(u_last), self._tol))
         ok = plan is not None
         if ok:
-            u0, ok = clip_into_bounds(plan[0], lo, hi, self._tol)
+            u0, ok = lim.clip(plan[0])
         self._keep_warm_start(ok)
         if ok:
             self._plan.store(plan)
         else:
             self._failures += 1
-            u0 = np.minimum(np.maximum(self._plan.fallback(self._u_last, u_s), lo), hi)
+            u0 = np.minimum(np.maximum(self._plan.fallback(u_last, u_s), lim.lo), lim.hi)
         self._u_last = u0
         self._estimator.record(u0)
         return u0

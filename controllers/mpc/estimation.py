@@ -79,10 +79,12 @@ class DisturbanceEstimator:
         self._d: np.ndarray | None = None
 
     def update(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
-        if self._x is not None and self._u is not None:
-            e = x - self.predict(self._x, self._u, self._d, d)
-            self.D = self.Phi @ self.D + e
-            self.w = self.I_Phi @ self.D                                  # (estimator)
+        u = self._u
+        if u is not None and self._x is not None:
+            # ``M.dot(v)`` is ``M @ v`` (the same BLAS call, the same bits) with less call overhead
+            D = self.Phi.dot(self.D) + (x - self.predict(self._x, u, self._d, d))
+            self.D = D
+            self.w = self.I_Phi.dot(D)                                    # (estimator)
         self._x, self._d = x, d
         self._u = None
         return self.w

@@ -82,6 +82,9 @@ class LinearMPC(MPCController):
         if self._rate:   # rate rows k ≥ 1 are constant; row 0 is updated each step
             self._l[N * nu:] = -self._du
             self._u[N * nu:] = self._du
+            self._du_first = self._du[:nu]
+            self._l_first, self._u_first = self._l[N * nu:N * nu + nu], self._u[N * nu:N * nu + nu]
+        self._l_box, self._u_box = self._l[:N * nu], self._u[:N * nu]   # the box rows (views)
 
         self._solver = osqp.OSQP()
         self._solver.setup(sp.triu(sp.csc_matrix(Hn), format="csc"), np.zeros(N * nu), A,
@@ -101,10 +104,21 @@ class LinearMPC(MPCController):
         A_, B_, Bd_ = lm.A, lm.B, lm.Bd
         c_ = lm.x_op + lm.f_op - A_ @ lm.x_op - B_ @ lm.u_op - Bd_ @ lm.d_op
 
+        # M.dot(v) is M @ v (the same BLAS call, the same bits) with less call overhead
         def predict(x: np.ndarray, u: np.ndarray, d: np.ndarray, d_next: np.ndarray) -> np.ndarray:
-            return A_ @ x + B_ @ u + Bd_ @ d + c_
+            return A_.dot(x) + B_.dot(u) + Bd_.dot(d) + c_
 
-        return predict
+        if Bd_.shape[1] > 0 or np.any(np.signbit(c_) & (c_ == 0.0)):
+            return predict
+
+        def predict_no_d(x: np.ndarray, u: np.ndarray, d: np.ndarray, d_next: np.ndarray) -> np.ndarray:
+            # no measured disturbance (siso, mimo): Bd d is +0, and (t + 0) + c is t + c bit for
+            # bit when c has no −0 entry (adding +0 only turns a −0 of t into +0, as adding c does)
+            if len(d):
+                return predict(x, u, d, d_next)   # a wrong d: raises as before
+            return A_.dot(x) + B_.dot(u) + c_
+
+        return predict_no_d
 
     def _steady_state_target(self, design: MPCDesign) -> SteadyStateTarget:
         return SteadyStateTarget.linear(design.model, design.u_min, design.u_max, design.Q)
@@ -125,29 +139,33 @@ class LinearMPC(MPCController):
         The public wrapper adds conveniences to the same library calls (measured on this 2-core
         machine, per step: ``solve()`` builds an info namespace and copies the solution vectors,
         ≈ 8–9 µs; ``update(l=, u=)`` clips both vectors to ±OSQP_INFTY with two constant look-ups,
-        ≈ 9 µs, hence l and u are sent only when they changed; ``update(q=)`` ≈ 2 µs)."""
-        dup = u_s * 0.0 if self._u_last is None else self._u_last - u_s
-        us_t = self._tile @ u_s
-        q = self._Gx @ (x - x_s) + self._Gu @ dup
+        ≈ 9 µs, hence l and u are sent only when they changed; ``update(q=)`` ≈ 2 µs).  The rest
+        of the step pays most of that back without changing a bit of the arithmetic: ``M.dot(v)``
+        instead of ``M @ v`` (the same BLAS call), bound tests on float lists, views and constants
+        made once (the no-disturbance predictor, the box limits) — see ``MPCController.act``."""
+        u_last = self._u_last
+        dup = u_s * 0.0 if u_last is None else u_last - u_s
+        us_t = self._tile.dot(u_s)          # M.dot(v): M @ v, the same bits, less call overhead
+        q = self._Gx.dot(x - x_s) + self._Gu.dot(dup)
         solver = self._solver
         # l and u are functions of u_s (and, with rate rows, of dup and whether an input was
         # applied): sent only when these changed (the same data reaches the solver either way)
-        key = (u_s.tobytes(), dup.tobytes(), self._u_last is None) if self._rate else u_s.tobytes()
+        key = (u_s.tobytes(), dup.tobytes(), u_last is None) if self._rate else u_s.tobytes()
         if key == self._bounds_key:
             solver.update(q=q)
         else:
-            l, u, n = self._l, self._u, self._n
-            np.subtract(self._lb0, us_t, out=l[:n])
-            np.subtract(self._ub0, us_t, out=u[:n])
+            l, u = self._l, self._u
+            np.subtract(self._lb0, us_t, out=self._l_box)
+            np.subtract(self._ub0, us_t, out=self._u_box)
             if self._rate:   # the first move is rate-bounded only once an input has been applied
-                nu = self._nu
-                first = self._du[:nu] if self._u_last is not None else _INF
-                l[n:n + nu] = dup - first
-                u[n:n + nu] = dup + first
+                first = self._du_first if u_last is not None else _INF
+                self._l_first[:] = dup - first
+                self._u_first[:] = dup + first
             solver.update(q=q, l=l, u=u)
             self._bounds_key = key
-        if self._z_prev is not None:
-            solver.warm_start(x=self._z_prev[self._shift] - us_t, y=self._y_prev[self._shift_y])
+        z_prev = self._z_prev
+        if z_prev is not None:
+            solver.warm_start(x=z_prev[self._shift] - us_t, y=self._y_prev[self._shift_y])
         res = solver.solve(raise_error=False)
         if res.info.status_val not in _OK:
             self._answer = None

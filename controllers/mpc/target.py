@@ -11,7 +11,17 @@ import scipy.optimize
 from plants.base import Plant
 from plants.linear import LinearModel, static_gains
 
-__all__ = ["SteadyStateTarget"]
+__all__ = ["SteadyStateTarget", "within"]
+
+
+def within(v: list[float], lo: list[float], hi: list[float]) -> bool:
+    """``lo ≤ v ≤ hi`` element-wise on plain floats (``False`` for NaN): the test of
+    ``(v >= lo).all() and (v <= hi).all()`` on arrays, without numpy's per-call overhead at these
+    sizes (1–2 inputs: ≈ 0.3 µs instead of ≈ 2 µs)."""
+    for a, l, h in zip(v, lo, hi):
+        if not l <= a <= h:
+            return False
+    return True
 
 
 class SteadyStateTarget:
@@ -39,12 +49,14 @@ class SteadyStateTarget:
             raise ValueError(f"the steady-state target needs as many inputs as outputs, got nu={nu}, ny={C.shape[0]}")
         self.nx, self.nu, self.C = nx, nu, np.asarray(C, dtype=float)
         self.u_min, self.u_max = np.asarray(u_min, dtype=float), np.asarray(u_max, dtype=float)
+        self._u_min_l, self._u_max_l = self.u_min.tolist(), self.u_max.tolist()
         self.Wq = np.eye(nu) if Q is None else np.linalg.cholesky(np.asarray(Q, dtype=float)).T
         self._z0 = np.asarray(z0, dtype=float).copy()
         self.z = self._z0.copy()
         self.tol, self.max_iter = tol, max_iter
         self.iterations = 0
         self._lin: tuple[np.ndarray, ...] | None = None
+        self._bdc0: np.ndarray | None = None
         self._step: ca.Function | None = None
 
     @classmethod
@@ -59,6 +71,8 @@ class SteadyStateTarget:
         Ix_inv = np.linalg.inv(np.eye(nx) - A)
         # the last entry is the steady-state gain G = C (I − A)⁻¹ B (written once, in plants.linear)
         t._lin = (J_inv[:, :nx].copy(), J_inv[:, nx:].copy(), Ix_inv, B, Bd, c, static_gains(model)[0])
+        if Bd.shape[1] == 0:   # no measured disturbance: ``Bd @ d + c`` does not change
+            t._bdc0 = Bd.dot(np.zeros(0)) + c
         return t
 
     @classmethod
@@ -86,10 +100,12 @@ class SteadyStateTarget:
         nx = self.nx
         if self._lin is not None:
             Jx, Jr, Ix_inv, B, Bd, c, G = self._lin
-            k = -(Bd @ d + c + w)
-            z = Jx @ k + Jr @ r
+            # ``M.dot(v)`` is ``M @ v`` (the same BLAS call, the same bits) with less call overhead
+            # no measured disturbance: Bd d + c is the same zero-plus-c vector every step
+            k = -((self._bdc0 if self._bdc0 is not None and not len(d) else Bd.dot(d) + c) + w)
+            z = Jx.dot(k) + Jr.dot(r)
             u = z[nx:]
-            if (u >= self.u_min).all() and (u <= self.u_max).all():
+            if within(u.tolist(), self._u_min_l, self._u_max_l):   # u_min ≤ u ≤ u_max
                 self.z = z
                 return z[:nx], u, True
             # closest reachable: min ‖W(G u + y0 − r)‖ over the box, y0 = C (I − A)⁻¹ (−k)
