@@ -142,7 +142,10 @@ class LinearMPC(MPCController):
         ≈ 9 µs, hence l and u are sent only when they changed; ``update(q=)`` ≈ 2 µs).  The rest
         of the step pays most of that back without changing a bit of the arithmetic: ``M.dot(v)``
         instead of ``M @ v`` (the same BLAS call), bound tests on float lists, views and constants
-        made once (the no-disturbance predictor, the box limits) — see ``MPCController.act``."""
+        made once (the no-disturbance predictor, the box limits) — see ``MPCController.act``.
+        Measured side by side with the private-path code (median act µs, load ≈ 1): siso 30.8 →
+        32.2, mimo 39.3 → 45.7, hvac 46.9 → 60.6, plant_change 30.8 → 32.1 (public API without
+        the pay-back: 41.0, 55.1, 68.8, 41.5)."""
         u_last = self._u_last
         dup = u_s * 0.0 if u_last is None else u_last - u_s
         us_t = self._tile.dot(u_s)          # M.dot(v): M @ v, the same bits, less call overhead
