@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import pandas as pd
 
 import plants
@@ -26,9 +27,12 @@ PERF_COLUMNS = ["component", "case", "metric", "value"]
 
 
 def run_perf(out: str | Path | None = None, cases: list[str] | None = None, controllers: list[str] | None = None,
-             ddpg_seconds: float = 3.0, echo: Callable[[str], Any] = print) -> pd.DataFrame:
+             ddpg_seconds: float = 3.0, echo: Callable[[str], Any] = print, variant_runs: int = 3) -> pd.DataFrame:
     """Time every (controller, case) pair once (quick budget: the network of a learner, hence its
-    action time, is the same in every profile) and each controller class's training throughput."""
+    action time, is the same in every profile) and each controller class's training throughput.
+    A class's ``perf_variants`` are timed side by side with its default configuration:
+    ``variant_runs`` closed-loop runs of each, alternating, medians of the per-run figures, and
+    the variant's median over the default's (``act_median_ratio``)."""
     _single_thread()
     profile = get_profile("quick")
     rows: list[tuple[str, str, str, float]] = []
@@ -37,16 +41,29 @@ def run_perf(out: str | Path | None = None, cases: list[str] | None = None, cont
         for ctrl in controllers or controllers_for_case(case):
             if not controller_entry(ctrl).applies_to(plants.make_case(case)):
                 continue
-            case_obj, c = build_controller(Cell(case, ctrl, 0), profile)
             timed.append(ctrl)
-            t0 = time.perf_counter()
-            c.prepare(progress=False)
-            prep = time.perf_counter() - t0
-            m = compute_metrics(run_closed_loop(case_obj, c, seed=0, name=ctrl))
-            for k in ("act_us_median", "act_us_p95", "act_us_max"):
-                rows.append((ctrl, case, k, m[k]))
-            rows.append((ctrl, case, "prepare_s", prep))
-            echo(f"{ctrl:>16s} {case:>13s}  act median {m['act_us_median']:9.1f} µs  p95 {m['act_us_p95']:9.1f} µs")
+            variants = dict(getattr(controller_entry(ctrl).cls(), "perf_variants", {}) or {})
+            runs = variant_runs if variants else 1
+            built = {label: _prepared(case, ctrl, profile, options)
+                     for label, options in {None: {}, **variants}.items()}
+            figures: dict[str | None, list[dict[str, float]]] = {label: [] for label in built}
+            for r in range(runs):
+                for label in (list(built) if r % 2 == 0 else list(reversed(list(built)))):
+                    case_obj, c, _ = built[label]
+                    m = compute_metrics(run_closed_loop(case_obj, c, seed=0, name=ctrl))
+                    figures[label].append(m)
+            for label, ms in figures.items():
+                component = ctrl if label is None else f"{ctrl}[{label}]"
+                for k in ("act_us_median", "act_us_p95", "act_us_max"):
+                    rows.append((component, case, k, float(np.median([m[k] for m in ms]))))
+                rows.append((component, case, "prepare_s", built[label][2]))
+                med, p95 = (float(np.median([m[k] for m in ms])) for k in ("act_us_median", "act_us_p95"))
+                line = f"{component:>16s} {case:>13s}  act median {med:9.1f} µs  p95 {p95:9.1f} µs"
+                if label is not None:
+                    base = float(np.median([m["act_us_median"] for m in figures[None]]))
+                    rows.append((component, case, "act_median_ratio", med / base))
+                    line += f"  = {med / base:.2f} × {ctrl}"
+                echo(line)
     classes = {}
     for ctrl in dict.fromkeys(timed):
         cls = controller_entry(ctrl).cls()
@@ -68,3 +85,15 @@ def run_perf(out: str | Path | None = None, cases: list[str] | None = None, cont
         echo(f"wrote {out / 'perf.csv'}")
     sys.stdout.flush()
     return df
+
+
+def _prepared(case: str, ctrl: str, profile: Any, options: dict[str, Any]) -> tuple[Any, Any, float]:
+    """``(case, prepared controller, prepare seconds)`` of ``ctrl`` on ``case`` (seed 0) with
+    ``options`` over the profile's configuration."""
+    import controllers
+    case_obj, c = build_controller(Cell(case, ctrl, 0), profile)
+    if options:
+        c = controllers.make_controller(ctrl, case_obj, **{**profile.controller_config(ctrl, 0), **options})
+    t0 = time.perf_counter()
+    c.prepare(progress=False)
+    return case_obj, c, time.perf_counter() - t0

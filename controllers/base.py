@@ -119,6 +119,8 @@ class Controller:
     - ``learns_online`` the controller may learn during the evaluation run (``observe`` is called)
     - ``label``, ``color`` legend text and matplotlib colour in figures (defaults: the name, a
       palette colour)
+    - ``perf_variants`` ``{variant: options}`` that ``bench perf`` times side by side with the
+      default configuration, with the ratio (e.g. nmpc's IPOPT against its default solver)
     """
 
     name: str = "controller"
@@ -127,6 +129,7 @@ class Controller:
     learns_online: bool = False
     label: str | None = None
     color: str | None = None
+    perf_variants: dict[str, dict[str, Any]] = {}
 
     def __init__(self, case: Any, config: Any) -> None:
         self.case = case

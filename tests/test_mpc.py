@@ -82,10 +82,60 @@ def test_lmpc_nmpc_agree(case_name: str) -> None:
     assert np.max(np.abs(tl.y - tn.y)) < 1e-2 * np.max(np.abs(tl.y_sp))
 
 
+@pytest.mark.parametrize("case_name", CASES)
+def test_nmpc_default_solver_matches_ipopt(case_name: str) -> None:
+    """The default (sqpmethod + qrqp, warm-started) reaches IPOPT's closed loop: every IAE within
+    1e-6 relative (measured ≤ 5e-8), no failures, no fallback needed."""
+    _, ctl, info, ts, ms = closed_loop("nmpc", case_name)
+    _, _, ii, ti, mi = closed_loop("nmpc", case_name, solver="ipopt")
+    assert ctl.config.solver == "sqpmethod" and "sqpmethod/qrqp, ipopt fallback" in info["formulation"]
+    assert "ipopt" in ii["formulation"] and "fallback" not in ii["formulation"]
+    for k in [k for k in mi if k.startswith("iae")]:
+        assert abs(ms[k] - mi[k]) <= 1e-6 * abs(mi[k]), (k, ms[k], mi[k])
+    assert ts.stats["solve_failures"] == ti.stats["solve_failures"] == 0
+    assert ts.stats["fallback_solves"] == 0
+
+
+def test_nmpc_fallback_solver_is_counted(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failing primary solve goes to IPOPT from the same warm start and is counted; without a
+    fallback solver the same step is a counted solve failure."""
+    case = plants.make_case("siso")
+    ctl = make_controller("nmpc", case)
+    ctl.prepare()
+    primary, calls = ctl._solver, {"n": 0}
+
+    def failing(*args, **kw):   # every 7th call of the primary raises (as CasADi does on NaN)
+        calls["n"] += 1
+        if calls["n"] % 7 == 0:
+            raise RuntimeError("simulated solver failure")
+        return primary(*args, **kw)
+    failing.stats = primary.stats
+    ctl._solver = failing
+    traj = run_closed_loop(case, ctl)
+    n_failed = case.n_steps // 7
+    assert traj.stats["fallback_solves"] == n_failed and traj.stats["solve_failures"] == 0
+    ref = closed_loop("nmpc", "siso")[3]
+    assert np.max(np.abs(traj.u - ref.u)) < 1e-6 * np.ptp(ref.u)   # IPOPT's answer, same loop
+
+    ctl2 = make_controller("nmpc", case, fallback_solver=None)
+    ctl2.prepare()
+    primary2, calls["n"] = ctl2._solver, 0
+
+    def failing2(*args, **kw):
+        calls["n"] += 1
+        if calls["n"] % 7 == 0:
+            raise RuntimeError("simulated solver failure")
+        return primary2(*args, **kw)
+    failing2.stats = primary2.stats
+    ctl2._solver = failing2
+    traj2 = run_closed_loop(case, ctl2)
+    assert traj2.stats["solve_failures"] == n_failed and traj2.stats["fallback_solves"] == 0
+
+
 def test_agreement_with_rate_bounds_and_sqpmethod() -> None:
-    """Rate bounds are hard constraints in both; sqpmethod (qrqp) gives the same answer."""
+    """Rate bounds are hard constraints in both; sqpmethod (qrqp, the default) and IPOPT agree."""
     _, _, _, tl, ml = closed_loop("lmpc", "siso", du_max=(5.0,))
-    _, _, _, tn, mn = closed_loop("nmpc", "siso", du_max=(5.0,), solver="sqpmethod")
+    _, _, _, tn, mn = closed_loop("nmpc", "siso", du_max=(5.0,), solver="ipopt")
     for traj in (tl, tn):
         assert np.max(np.abs(np.diff(traj.u[:, 0]))) <= 5.0 + 1e-9   # clipped into the rate bound
     assert abs(ml["iae"] - mn["iae"]) / ml["iae"] < 0.01
@@ -305,7 +355,8 @@ def test_bad_config_raises() -> None:
 
 @pytest.mark.parametrize("name", MPCS)
 def test_every_solve_failing_is_counted_and_the_run_completes(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """nmpc: IPOPT with max_iter = 0 never converges.  lmpc: OSQP's answers are all declared
+    """nmpc: IPOPT (no fallback: it is the fallback) with max_iter = 0 never converges (sqpmethod
+    does on steps where the shifted warm start is already optimal).  lmpc: OSQP's answers are all declared
     failed (no status accepted) — a tiny max_iter does not fail every step, because a
     warm-started step at steady state converges in one ADMM iteration."""
     case = plants.make_case("siso")
@@ -314,7 +365,7 @@ def test_every_solve_failing_is_counted_and_the_run_completes(name: str, monkeyp
         monkeypatch.setattr(controllers.mpc.lmpc, "_OK", ())
         ctl = make_controller(name, case)
     else:
-        ctl = make_controller(name, case, max_iter=0)
+        ctl = make_controller(name, case, max_iter=0, solver="ipopt")
     ctl.prepare()
     traj = run_closed_loop(case, ctl)
     assert traj.stats["solve_failures"] == traj.stats["solves"] == case.n_steps
@@ -339,7 +390,7 @@ def test_failed_solve_holds_the_shifted_plan(name: str) -> None:
     """Steps 101–103, just after the setpoint step at 100, fail (solver raises / reports failure):
     the inputs are the plan of step 100, shifted; the next successful solve takes over again."""
     case = plants.make_case("siso")
-    ctl = make_controller(name, case)
+    ctl = make_controller(name, case, **({"fallback_solver": None} if name == "nmpc" else {}))
     ctl.prepare()
     plans: dict[int, np.ndarray] = {}
     fail = {101, 102, 103}

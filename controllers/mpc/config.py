@@ -130,7 +130,13 @@ class LinearMPCConfig(MPCConfig):
 class NonlinearMPCConfig(MPCConfig):
     """:class:`MPCConfig` plus the NLP solver settings.
 
-    solver          "ipopt" (interior point, default) or "sqpmethod" (CasADi's SQP with ``qpsol``)
+    solver          "sqpmethod" (CasADi's SQP with ``qpsol``, default) or "ipopt" (interior point).
+                    Both reach the same closed loop (IAE within 1e-7 relative on every case); the
+                    warm-started SQP needs 1–2 QP solves per step and ≈ 1/3 of IPOPT's time
+                    (``bench perf`` prints both; paper/decisions.md "NMPC solver")
+    fallback_solver tried on the same problem, from the same warm start, when ``solver`` fails
+                    ("ipopt" by default; None: no second try).  Its use is counted in
+                    ``stats()["fallback_solves"]``; a step both fail is a counted solve failure
     qpsol           QP solver of sqpmethod: "qrqp" (CasADi's active-set, default) or "qpoases".  OSQP
                     is not offered: as sqpmethod's QP solver it did not converge on most steps
                     (hvac: 93 failed solves, IAE 414 against 24.9 with qrqp or IPOPT)
@@ -143,7 +149,8 @@ class NonlinearMPCConfig(MPCConfig):
     solver_options  extra options passed to ``nlpsol`` verbatim (e.g. {"ipopt.linear_solver": "ma27"})
     """
 
-    solver: str = "ipopt"
+    solver: str = "sqpmethod"
+    fallback_solver: str | None = "ipopt"
     qpsol: str = "qrqp"
     tol: float = 1e-8
     max_iter: int = 100
@@ -154,6 +161,8 @@ class NonlinearMPCConfig(MPCConfig):
         super().validate(plant)
         if self.solver not in ("ipopt", "sqpmethod"):
             raise ValueError(f"nmpc solver must be 'ipopt' or 'sqpmethod', got {self.solver!r}")
+        if self.fallback_solver not in (None, "ipopt", "sqpmethod"):
+            raise ValueError(f"nmpc fallback_solver must be None, 'ipopt' or 'sqpmethod', got {self.fallback_solver!r}")
         if self.qpsol not in ("qrqp", "qpoases"):
             raise ValueError(f"nmpc qpsol must be 'qrqp' or 'qpoases', got {self.qpsol!r}"
                              + (" (OSQP does not converge inside sqpmethod here)" if self.qpsol == "osqp" else ""))

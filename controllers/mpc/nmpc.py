@@ -11,14 +11,16 @@ shooting: decision variables ``w = (x_0 … x_N, u_0 … u_{N−1})``, parameter
 ``[u_lo, u_hi]`` is the input range without dead zones (:func:`controllers.mpc.design.active_input_range`:
 ``[u_min, u_max]`` except for the heating coil's valve, whose water flow is zero below ≈ 153.6).
 ``plant.f`` is called on CasADi symbols (the same code the simulation runs on numpy); the NLP is
-built once, in :meth:`NonlinearMPC.prepare`, as one ``nlpsol`` (IPOPT by default, or
-``sqpmethod`` with a QP solver) with ``expand=True`` (SX graph: cheaper evaluation).  Each step
+built once, in :meth:`NonlinearMPC.prepare`, as one ``nlpsol`` (``sqpmethod`` with the ``qrqp``
+QP solver by default, or IPOPT) with ``expand=True`` (SX graph: cheaper evaluation).  Each step
 updates only ``p`` and starts from the previous solution shifted by one step (primal ``x0`` and the
 multipliers ``lam_x0``, ``lam_g0``).  The estimator (:mod:`controllers.mpc.estimation`, predicting with
 ``plant.f``) and the steady-state target (``SteadyStateTarget.nonlinear``) are the shared ones,
 and so is the step around the solve (:class:`controllers.mpc.controller.MPCController`).
 
-Failures: a solve whose status is not success (IPOPT: also "Solved To Acceptable Level" counts as
+Failures: when the primary solver fails, the same problem goes to ``fallback_solver`` (IPOPT by
+default) from the same warm start, counted in ``stats()["fallback_solves"]``.  A step on which both
+fail is a failure: a solve whose status is not success (IPOPT: also "Solved To Acceptable Level" counts as
 success), that raises, or whose first input lies outside the bounds by more than the tolerance is
 counted in ``stats()["solve_failures"]`` and replaced by the stated fallback
 (:class:`controllers.mpc.controller.FallbackPlan`: the shifted previous plan, else the last applied
@@ -26,8 +28,7 @@ input), clipped into the hard limits; the warm start then continues from the shi
 never crashes on a solver failure.  The first input of a good answer is clipped into the limits
 too (IPOPT relaxes bounds by 1e-8 relative; the raw output must never violate them).
 
-Speed (hvac, N = 20, this 2-core machine): IPOPT ≈ 1.8 ms median per step (3–4 warm-started
-iterations), ``sqpmethod`` with ``qrqp`` ≈ 0.6 ms; both within the 5 ms target.
+Speed: ``bench perf`` times both solvers side by side (paper/decisions.md "NMPC solver").
 """
 from __future__ import annotations
 
@@ -54,6 +55,7 @@ class NonlinearMPC(MPCController):
     name = "nmpc"
     config_class = NonlinearMPCConfig
     color = "tab:purple"
+    perf_variants = {"ipopt": {"solver": "ipopt"}}
 
     # --- set-up ----------------------------------------------------------------------------
     def _setup_solver(self, design: MPCDesign) -> dict[str, Any]:
@@ -76,7 +78,11 @@ class NonlinearMPC(MPCController):
         nlp = {"x": ca.vertcat(*X, *U), "p": ca.vertcat(x_hat, d, w_hat, x_s, u_s, u_prev),
                "f": J, "g": ca.vertcat(*g)}
         self._nw, self._ng = nlp["x"].numel(), nlp["g"].numel()
-        self._solver = ca.nlpsol("nmpc", cfg.solver, nlp, self._solver_options())
+        self._solver = ca.nlpsol("nmpc", cfg.solver, nlp, self._solver_options(cfg.solver))
+        # the counted fallback: the same NLP through a second solver, tried when the first fails
+        self._fallback = (ca.nlpsol("nmpc_fallback", cfg.fallback_solver, nlp,
+                                    self._solver_options(cfg.fallback_solver))
+                          if cfg.fallback_solver not in (None, cfg.solver) else None)
 
         # bounds (constant): states free, inputs boxed; dynamics equalities, rate rows boxed
         inf = np.inf
@@ -103,14 +109,15 @@ class NonlinearMPC(MPCController):
         self._shift_g = np.concatenate([gdyn, grate]).astype(int)
 
         return {"formulation": f"multiple shooting, {cfg.solver}"
-                + (f"/{cfg.qpsol}" if cfg.solver == "sqpmethod" else ""),
+                + (f"/{cfg.qpsol}" if cfg.solver == "sqpmethod" else "")
+                + (f", {cfg.fallback_solver} fallback" if self._fallback is not None else ""),
                 "n_variables": self._nw, "n_constraints": self._ng, "casadi_version": ca.__version__,
                 "active_input_range": [self._u_lo.tolist(), self._u_hi.tolist()]}
 
-    def _solver_options(self) -> dict[str, Any]:
+    def _solver_options(self, solver: str) -> dict[str, Any]:
         cfg = self.config
         opts: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
-        if cfg.solver == "ipopt":
+        if solver == "ipopt":
             opts.update({
                 "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": cfg.tol,
                 "ipopt.max_iter": int(cfg.max_iter),
@@ -131,7 +138,8 @@ class NonlinearMPC(MPCController):
                 "tol_pr": cfg.tol, "tol_du": cfg.tol, "print_header": False, "print_iteration": False,
                 "print_status": False,
             })
-        opts.update(cfg.solver_options)
+        if solver == cfg.solver:
+            opts.update(cfg.solver_options)
         return opts
 
     def _predictor(self, design: MPCDesign) -> Predictor:
@@ -152,6 +160,15 @@ class NonlinearMPC(MPCController):
         self._lam_g: np.ndarray | None = None
         self._answer: tuple[np.ndarray, dict[str, Any]] | None = None   # the last solve's (primal, result)
 
+    def _reset_counters(self) -> None:
+        super()._reset_counters()
+        self._fallback_solves = 0
+
+    def stats(self) -> dict[str, float]:
+        """The shared counters plus ``fallback_solves``: steps the primary solver failed and the
+        fallback solver's answer was used (with no fallback solver: always 0)."""
+        return {**super().stats(), "fallback_solves": float(self._fallback_solves)}
+
     # --- the solve -------------------------------------------------------------------------
     def _solve(self, x: np.ndarray, d: np.ndarray, w: np.ndarray, x_s: np.ndarray,
                u_s: np.ndarray) -> np.ndarray | None:
@@ -169,11 +186,22 @@ class NonlinearMPC(MPCController):
             w0 = self._w_prev[self._shift_w]
             lam_x0, lam_g0 = self._lam_x[self._shift_w], self._lam_g[self._shift_g]
         w0[:nx] = x
+        lbg, ubg = (self._lbg, self._ubg) if self._u_last is not None else (self._lbg0, self._ubg0)
+        args = {"x0": w0, "p": p, "lbx": self._lbx, "ubx": self._ubx, "lbg": lbg, "ubg": ubg,
+                "lam_x0": lam_x0, "lam_g0": lam_g0}
+        sol = self._try(self._solver, args)
+        if sol is None and self._fallback is not None:
+            sol = self._try(self._fallback, args)
+            if sol is not None:
+                self._fallback_solves += 1
+        return None if sol is None else sol[self._iu:].reshape(N, nu)
+
+    def _try(self, solver: Any, args: dict[str, Any]) -> np.ndarray | None:
+        """One ``nlpsol`` call; the primal solution, or ``None`` when the solver reports no success,
+        raises, or returns non-finite numbers.  Keeps ``(primal, result)`` for the warm start."""
         try:
-            lbg, ubg = (self._lbg, self._ubg) if self._u_last is not None else (self._lbg0, self._ubg0)
-            res = self._solver(x0=w0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=lbg, ubg=ubg,
-                               lam_x0=lam_x0, lam_g0=lam_g0)
-            st = self._solver.stats()
+            res = solver(**args)
+            st = solver.stats()
             ok = bool(st.get("success")) or st.get("return_status") in _IPOPT_OK
         except Exception:   # CasADi raises on evaluation errors (NaN in f, …): a failed solve, not a crash
             return None
@@ -183,7 +211,7 @@ class NonlinearMPC(MPCController):
         if not np.all(np.isfinite(sol)):
             return None
         self._answer = (sol, res)
-        return sol[self._iu:].reshape(N, nu)
+        return sol
 
     def _keep_warm_start(self, accepted: bool) -> None:
         if accepted:
