@@ -847,3 +847,65 @@ def test_plant_change_online_learning_runs(variant):
     assert st["online_updates"] > 0
     m = compute_metrics(traj)
     assert "t_learn" in m and "t_recover" in m
+
+
+# --- precision="bf16" -------------------------------------------------------------------------
+
+needs_bf16 = pytest.mark.skipif(__import__("controllers.ddpg.fast", fromlist=["bf16_support"]).bf16_support()
+                                is not None, reason="this CPU has no bf16 matrix instructions")
+
+
+@needs_bf16
+def test_bf16_products_are_the_bf16_products():
+    """Each product of the bf16 path is exactly (a rounded to bf16) @ (b rounded to bf16), rounded
+    to bf16 — transposed views and leading-row slices included."""
+    fast = FastDDPG(3, 2, DDPGConfig(precision="bf16"), torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(1)
+    a, w = torch.randn(64, 400, generator=gen), torch.randn(406, 300, generator=gen)
+    for x, y in ((a, w[:400]), (a.t().contiguous().t(), w[:400]), (torch.randn(300, 64, generator=gen).t(), w.t()[:, :400])):
+        out = torch.empty(x.shape[0], y.shape[1])
+        fast._bf_of.clear()
+        fast._mm_bf16(x, y, out)
+        assert torch.equal(out, (x.bfloat16() @ y.bfloat16()).float())
+    fast._bf_of.clear()
+    fast._to_bf16(w)                          # the whole weight, then its leading rows: reused
+    top = fast._to_bf16(w[:400])
+    assert top.data_ptr() == fast._to_bf16(w).data_ptr() and torch.equal(top, w[:400].bfloat16())
+
+
+@needs_bf16
+def test_bf16_update_tracks_the_fp32_update():
+    """Same initial weights and minibatches: after 20 updates the bf16 learner's parameters are
+    within 1 % (relative norm) of the fp32 learner's, but not equal (the products did change)."""
+    ns, nu = 4, 2
+    learners = {p: FastDDPG(ns, nu, DDPGConfig(precision=p, batch_size=64), torch.Generator().manual_seed(0))
+                for p in ("fp32", "bf16")}
+    assert torch.equal(learners["fp32"].theta, learners["bf16"].theta)
+    gen = torch.Generator().manual_seed(2)
+    for _ in range(20):
+        b = _batch(gen, ns, nu, B=64, dtype=torch.float32)
+        for f in learners.values():
+            f.update(b)
+    t32, t16 = learners["fp32"].theta, learners["bf16"].theta
+    rel = float((t16 - t32).norm() / t32.norm())
+    assert 0 < rel < 1e-2, rel
+    assert learners["bf16"].adam_m.dtype == learners["bf16"].theta.dtype == torch.float32   # fp32 master state
+
+
+def test_bf16_is_keyed_recorded_and_refused_where_unsupported(monkeypatch: pytest.MonkeyPatch):
+    cfg32, cfg16 = DDPGConfig("standard"), DDPGConfig("standard", precision="bf16")
+    assert cfg32.training_key("mimo", 100) != cfg16.training_key("mimo", 100)
+    assert cfg16.to_dict()["precision"] == "bf16"      # run configs and checkpoints carry it
+    with pytest.raises(ValueError, match="precision must be"):
+        DDPGConfig(precision="fp16")
+    with pytest.raises(ValueError, match="fast implementation only"):
+        DDPGAgent(Scaling.for_plant(plants.make_case("siso").plant, False), cfg16, implementation="reference")
+    import controllers.ddpg.fast as fast_mod
+    monkeypatch.setattr(fast_mod, "bf16_support", lambda: "this CPU has no bf16 matrix instructions (test)")
+    with pytest.raises(ValueError, match="precision='bf16' is not available here: .*use precision='fp32'"):
+        FastDDPG(2, 1, cfg16, torch.Generator().manual_seed(0))
+    # the controller falls back to fp32, says so on stderr and in its record, keyed as fp32
+    c = make_controller("ddpg", "siso", profile="quick", precision="bf16", train_steps=300, warmup_steps=200)
+    assert c.config.precision == "fp32" and "fell back" in c.precision_fallback
+    info = c.prepare()
+    assert info["precision"] == "fp32" and "no bf16" in info["precision_fallback"]

@@ -348,6 +348,8 @@ class DDPGAgent:
         ns, nu = scaling.ns, scaling.nu
         if implementation == "fast":
             self.learner = FastDDPG(ns, nu, cfg, self.torch_gen)
+        elif implementation == "reference" and cfg.precision != "fp32":
+            raise ValueError(f"precision={cfg.precision!r} is implemented by the fast implementation only")
         elif implementation == "reference":
             self.learner = ReferenceDDPG(ns, nu, cfg, self.torch_gen)
         else:

@@ -60,6 +60,9 @@ class DDPGConfig:
     adam_beta2: float = 0.999
     adam_eps: float = 1e-8
     final_init: float = 3e-3          # Lillicrap: output layers U(±3e−3), hidden U(±1/√fan_in)
+    precision: str = "fp32"           # ours: "fp32" | "bf16" — the update's nine matrix products in bfloat16 on
+                                      #   the CPU's matrix units (fp32 master weights, Adam, targets;
+                                      #   fast implementation only; refused on a CPU without bf16)
 
     # --- exploration (§4, Alg. 1 lines 4, 8) -----------------------------------------------------
     noise_theta: float = 0.15         # OU mean reversion θ (Lillicrap; dt = 1 step)
@@ -232,6 +235,8 @@ class DDPGConfig:
         for k in ("randomize_gain", "randomize_time"):
             if not 0.0 <= getattr(self, k) < 0.5:
                 raise ValueError(f"{k} must lie in [0, 0.5), got {getattr(self, k)!r}")
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
         if not self.switch_off < self.switch_on:
             raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
 
@@ -246,7 +251,7 @@ class DDPGConfig:
 
     #: fields added after agents were cached: part of the key only when set, so that the keys of
     #: every configuration without them (and their cached agents) stay what they were
-    KEYED_ONLY_IF_SET = frozenset({"randomize_gain", "randomize_time"})
+    KEYED_ONLY_IF_SET = frozenset({"randomize_gain", "randomize_time", "precision"})
 
     def training_key(self, case: str, steps: int) -> str:
         """A file-name-safe key for the agent offline training produces on ``case`` in ``steps``."""

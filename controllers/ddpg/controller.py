@@ -18,6 +18,7 @@
 """
 from __future__ import annotations
 
+import copy
 import os
 import sys
 import time
@@ -63,6 +64,16 @@ class DDPGController(Controller):
         """``config`` is used as it is (``DDPGConfig.for_case`` resolves a profile's per-case
         values; ``None``: Table 1)."""
         config = DDPGConfig.for_case(case) if config is None else config
+        #: why precision="bf16" fell back to fp32 on this CPU (recorded in the run record), or None
+        self.precision_fallback: str | None = None
+        if config.precision == "bf16":
+            from .fast import bf16_support
+            why = bf16_support()
+            if why is not None:   # the products run in fp32 instead; the training key follows the precision used
+                config = copy.copy(config)
+                config.precision = "fp32"
+                self.precision_fallback = f"precision='bf16' fell back to 'fp32': {why}"
+                print(f"ddpg[{case.name}]: {self.precision_fallback}", file=sys.stderr)
         super().__init__(case, config)
         self.online = bool(case.events)
         self.learns_online = self.online
@@ -94,7 +105,10 @@ class DDPGController(Controller):
         agent = DDPGAgent(self.scaling, cfg)
         info: dict[str, Any] = {"profile": cfg.profile, "variant": cfg.variant if self.online else "offline",
                                 "reward": self.reward_name,
-                                "changes_from_table1": {k: list(v) for k, v in changes_from_table1(cfg).items()}}
+                                "changes_from_table1": {k: list(v) for k, v in changes_from_table1(cfg).items()},
+                                "precision": cfg.precision}
+        if self.precision_fallback:
+            info["precision_fallback"] = self.precision_fallback
         steps = cfg.pretrain_steps if (self.online and cfg.pretrain_steps is not None) else cfg.train_steps
         train_case = self._train_case_name()
         cached = None

@@ -39,7 +39,26 @@ import torch
 from . import kernels as K
 from .networks import Actor, Batch, Critic, init_networks
 
-__all__ = ["FastDDPG", "warm_up_kernels"]
+__all__ = ["FastDDPG", "PRECISIONS", "bf16_support", "warm_up_kernels"]
+
+#: the matrix-product precisions of the update: "fp32"; "bf16" = the nine products in bfloat16
+#: (operands rounded to bf16, the CPU's bf16 matrix units, products rounded to bf16), everything
+#: else — master weights, gradients, Adam moments, targets, batch norm — in float32
+PRECISIONS = ("fp32", "bf16")
+
+
+def bf16_support() -> str | None:
+    """``None`` when this CPU multiplies bfloat16 matrices natively (AMX-BF16 or AVX512-BF16 as
+    oneDNN reports them), else the reason it does not: without them PyTorch emulates bf16 and is
+    slower than float32, so ``precision="bf16"`` is refused rather than silently slow."""
+    try:
+        if not torch.backends.mkldnn.is_available():
+            return "PyTorch was built without oneDNN"
+        if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+            return "this CPU has no bf16 matrix instructions (AVX512-BF16 / AMX-BF16)"
+    except (AttributeError, RuntimeError) as e:   # an older or unusual build: no way to tell
+        return f"PyTorch cannot tell whether this CPU supports bf16 ({e})"
+    return None
 
 
 def _layout(ns: int, nu: int, h1: int, h2: int) -> tuple[list[tuple[str, tuple[int, ...]]], int, int]:
@@ -80,6 +99,18 @@ class FastDDPG:
 
     def __init__(self, ns: int, nu: int, cfg, generator: torch.Generator, dtype: torch.dtype = torch.float32) -> None:
         self.cfg, self.ns, self.nu, self.dtype = cfg, ns, nu, dtype
+        self.precision = getattr(cfg, "precision", "fp32")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision={self.precision!r} is unknown; allowed: {list(PRECISIONS)}")
+        if self.precision == "bf16":
+            why = bf16_support()
+            if why is not None:
+                raise ValueError(f"precision='bf16' is not available here: {why}; use precision='fp32'")
+            if dtype != torch.float32:
+                raise ValueError(f"precision='bf16' keeps float32 master weights; dtype {dtype} is not allowed")
+        #: bf16 shadows of the products' operands and results, and which source each holds now
+        self._bf: dict[str, torch.Tensor] = {}
+        self._bf_of: dict[tuple, torch.Tensor] = {}
         h1, h2 = (int(h) for h in cfg.hidden)
         self.h1, self.h2 = h1, h2
         self.layout, self.n_actor, self.n_critic = _layout(ns, nu, h1, h2)
@@ -229,7 +260,8 @@ class FastDDPG:
         h1, nu = self.h1, self.nu
         P, T, G, nP, nT, nG, c = self.P, self.T, self.G, self.nP, self.nT, self.nG, self._c
         eps, mom, unb = c["eps"], c["momentum"], ws.unbias
-        mm = torch.mm
+        mm = torch.mm if self.precision == "fp32" else self._mm_bf16
+        self._bf_of.clear()
 
         # 1. target y = r + γ Q'(s', μ'(s'))  (eq. 19), target networks in "eval" mode
         K.lin_bn_relu(s2, nT["actor.l1.wt"], nT["actor.bn1.weight"], nT["actor.bn1.bias"],
@@ -295,10 +327,44 @@ class FastDDPG:
         """Adam (as ``torch.optim.Adam``, coupled L2) on one network's flat slice, then its target."""
         sl, cfg, c, fl, f = self._slices[net], self.cfg, self._c, self._flat, self._np_dtype
         self.adam_step[net] += 1
+        self._bf_of.clear()          # the weights change: their bf16 shadows are stale
         t = self.adam_step[net]
         K.adam_lerp(fl["theta"][sl], fl["grad"][sl], fl["m"][sl], fl["v"][sl], fl["theta_t"][sl],
                     f(lr / (1 - cfg.adam_beta1 ** t)), f(math.sqrt(1 - cfg.adam_beta2 ** t)), c["beta1c"],
                     c["beta2"], c["beta2c"], c["adam_eps"], weight_decay, c["tau"])
+
+
+    # --- bf16 products ----------------------------------------------------------------------------
+    def _mm_bf16(self, a: torch.Tensor, b: torch.Tensor, out: torch.Tensor) -> None:
+        """``out = a @ b`` with both operands rounded to bfloat16 and the product (accumulated in
+        float32 by oneDNN, rounded to bf16) copied into the float32 ``out``."""
+        ob = self._shadow(("out",) + tuple(out.shape), out.shape)
+        torch.mm(self._to_bf16(a), self._to_bf16(b), out=ob)
+        out.copy_(ob)
+
+    def _to_bf16(self, x: torch.Tensor) -> torch.Tensor:
+        """A bf16 copy of ``x`` in a preallocated buffer.  A transposed view is converted as the
+        contiguous tensor it views (then transposed back), so a source used by a forward and a
+        backward product is converted once per weight change (``_bf_of`` is cleared then)."""
+        if not x.is_contiguous() and x.t().is_contiguous():
+            return self._to_bf16(x.t()).t()
+        key = (x.data_ptr(), tuple(x.shape), tuple(x.stride()))
+        buf = self._bf_of.get(key)
+        if buf is None:      # the leading rows of a tensor already converted (the critic's l2 without its action rows)
+            for (ptr, shape, stride), whole in self._bf_of.items():
+                if ptr == key[0] and stride == key[2] and shape[1:] == key[1][1:] and shape[0] >= key[1][0]:
+                    return whole[:key[1][0]]
+            buf = self._shadow(("in",) + key, x.shape)
+            buf.copy_(x)
+            self._bf_of[key] = buf
+        return buf
+
+    def _shadow(self, key: tuple, shape) -> torch.Tensor:
+        buf = self._bf.get(key)
+        if buf is None:
+            with torch.inference_mode(False):
+                buf = self._bf[key] = torch.empty(tuple(shape), dtype=torch.bfloat16)
+        return buf
 
 
 class _Workspace:

@@ -4,6 +4,8 @@
     >>> benchmark_updates(3.0)
     {'updates_per_s_fast': …, 'updates_per_s_reference': …, 'act_us_median': …, …}
 
+``benchmark_precisions`` times fp32 against bf16 products at minibatch 32 and 256 side by side.
+
 One thread, ``torch.set_flush_denormal(True)``, the paper's networks (400–300, batch norm),
 minibatch 32, the siso sizes (state ⟨y, y_sp⟩, one input); minibatches are drawn from a full
 replay memory of random transitions, so sampling is included.  The networks are first trained
@@ -24,7 +26,7 @@ from .fast import FastDDPG
 from .networks import ReferenceDDPG, fold_policy, setup_torch
 from .replay import ReplayMemory
 
-__all__ = ["benchmark_updates"]
+__all__ = ["benchmark_updates", "benchmark_precisions"]
 
 
 def _rates(learner, replay: ReplayMemory, seconds: float, batch: int, windows: int = 5) -> list[float]:
@@ -81,7 +83,38 @@ def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[st
     return {"updates_per_s_fast": fast_rate, "updates_per_s_fast_min": min(fast_rates),
             "updates_per_s_fast_max": max(fast_rates), "updates_per_s_reference": ref_rate,
             "speedup": fast_rate / ref_rate, "act_us_median": float(np.median(ns_)) / 1e3,
-            "act_us_p95": float(np.percentile(ns_, 95)) / 1e3, "batch_size": float(B), "threads": 1.0}
+            "act_us_p95": float(np.percentile(ns_, 95)) / 1e3, "batch_size": float(B), "threads": 1.0,
+            **benchmark_precisions(seconds)}
+
+
+def benchmark_precisions(seconds: float = 3.0, batches: tuple[int, ...] = (32, 256), rounds: int = 3,
+                         ns: int = 4, nu: int = 2) -> dict[str, float]:
+    """Updates/s of the fast implementation in fp32 and in bf16 at each minibatch size (the
+    column's sizes: 4 states, 2 inputs), measured side by side: ``rounds`` alternating windows
+    of ``seconds / (2·rounds)`` each, medians; ``bf16_speedup_b<B>`` = bf16 / fp32.  Without
+    bf16 support only fp32 is measured and ``bf16_supported`` is 0."""
+    from .fast import bf16_support
+    precisions = ("fp32", "bf16") if bf16_support() is None else ("fp32",)
+    out: dict[str, float] = {"bf16_supported": float(len(precisions) == 2)}
+    gen = torch.Generator().manual_seed(0)
+    replay = ReplayMemory(20_000, ns, nu, gen)
+    replay.data.copy_(torch.rand(20_000, 2 * ns + nu + 1, generator=gen) * 2 - 1)
+    replay.size = 20_000
+    for B in batches:
+        learners = {p: FastDDPG(ns, nu, DDPGConfig("paper", precision=p, batch_size=B), torch.Generator().manual_seed(1))
+                    for p in precisions}
+        for f in learners.values():   # away from the initial weights; buffers allocated
+            for _ in range(50):
+                f.update(replay.sample(B))
+        rates: dict[str, list[float]] = {p: [] for p in precisions}
+        for r in range(rounds):
+            for p in (precisions if r % 2 == 0 else precisions[::-1]):
+                rates[p].append(float(np.median(_rates(learners[p], replay, seconds / (2 * rounds), B, windows=1))))
+        for p in precisions:
+            out[f"updates_per_s_{p}_b{B}"] = float(np.median(rates[p]))
+        if "bf16" in rates:
+            out[f"bf16_speedup_b{B}"] = out[f"updates_per_s_bf16_b{B}"] / out[f"updates_per_s_fp32_b{B}"]
+    return out
 
 
 if __name__ == "__main__":  # pragma: no cover
