@@ -28,6 +28,26 @@ def ray_available() -> bool:
     return True
 
 
+def _is_agent_file(p: Path) -> bool:
+    """A finished agent of the cache (a DDPG checkpoint ``.pt``, an SB3 model ``.zip`` and its
+    ``.json`` record) — not a lock, a temporary or a set-aside file."""
+    return p.is_file() and p.suffix in (".pt", ".zip", ".json") and ".tmp" not in p.name and ".invalid" not in p.name
+
+
+def _waves(tasks: list[list]) -> list[list[list]]:
+    """Tasks in two waves: first every task that trains on its own case, then those of learners on
+    a case that names a pretrain case (they reuse the agent trained there, shipped with the second
+    wave's cache snapshot instead of being trained again on a node that lacks it)."""
+    import plants
+    from .profiles import is_deterministic
+
+    def later(task: list) -> bool:
+        c = task[0]
+        return not is_deterministic(c.controller) and plants.make_case(c.case).pretrain_case is not None
+    first, second = [t for t in tasks if not later(t)], [t for t in tasks if later(t)]
+    return [w for w in (first, second) if w]
+
+
 def _remote_task(worker: Callable, cells: list, profile_name: Any, external: dict[str, str], agents_dir: str,
                  cache: dict[str, bytes]) -> tuple[list, list[tuple[str, bytes, bytes]], dict[str, bytes]]:
     """Run ``cells`` with ``worker`` (the local pool's task function) in a scratch run folder
@@ -43,7 +63,7 @@ def _remote_task(worker: Callable, cells: list, profile_name: Any, external: dic
         done = [(c.id, trajectory_path(tmp, c.id).read_bytes(), record_path(tmp, c.id).read_bytes())
                 for c, err in results if err is None]
         trained = {p.name: p.read_bytes() for p in (tmp / agents_dir).iterdir()
-                   if p.name not in cache and p.suffix == ".pt"}
+                   if p.name not in cache and _is_agent_file(p)}
         return results, done, trained
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -69,35 +89,38 @@ def run_tasks_ray(worker: Callable, tasks: Iterable[list], profile_name: Any, ou
         ray.init(**kw)
     try:
         cache_dir = out / agents_dir
-        cache = {p.name: p.read_bytes() for p in cache_dir.glob("*.pt")} if cache_dir.is_dir() else {}
-        cache_ref = ray.put(cache)
         remote = ray.remote(num_cpus=1, max_retries=0)(_remote_task)
-        pending = {remote.remote(worker, t, profile_name, external, agents_dir, cache_ref): t for t in tasks}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            ref = ready[0]
-            task = pending.pop(ref)
-            try:
-                results, done, trained = ray.get(ref)
-            except Exception as exc:  # the task itself died (node lost, out of memory, …)
-                for cell in task:
-                    on_result(cell, f"Ray task failed: {type(exc).__name__}: {exc}")
-                continue
-            for name, blob in trained.items():
-                if not (cache_dir / name).exists():
-                    with atomic_open(cache_dir / name, "wb") as fh:
-                        fh.write(blob)
-            written = {cid for cid, _, _ in done}
-            for cid, traj, rec in done:
-                with atomic_open(trajectory_path(out, cid), "wb") as fh:
-                    fh.write(traj)
-                with atomic_open(record_path(out, cid), "wb") as fh:   # last: the cell is finished now
-                    fh.write(rec)
-                err = out / "errors" / f"{cid}.txt"
-                if err.exists():
-                    err.unlink()
-            for cell, err in results:
-                on_result(cell, err if err is not None or cell.id in written else "result not returned")
+        for wave in _waves(list(tasks)):
+            cache = {p.name: p.read_bytes() for p in cache_dir.iterdir() if _is_agent_file(p)} \
+                if cache_dir.is_dir() else {}
+            cache_ref = ray.put(cache)
+            pending = {remote.remote(worker, t, profile_name, external, agents_dir, cache_ref): t for t in wave}
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                ref = ready[0]
+                task = pending.pop(ref)
+                try:
+                    results, done, trained = ray.get(ref)
+                except Exception as exc:  # the task itself died (node lost, out of memory, …)
+                    for cell in task:
+                        on_result(cell, f"Ray task failed: {type(exc).__name__}: {exc}")
+                    continue
+                cache_dir.mkdir(parents=True, exist_ok=True)
+                for name, blob in trained.items():
+                    if not (cache_dir / name).exists():
+                        with atomic_open(cache_dir / name, "wb") as fh:
+                            fh.write(blob)
+                written = {cid for cid, _, _ in done}
+                for cid, traj, rec in done:
+                    with atomic_open(trajectory_path(out, cid), "wb") as fh:
+                        fh.write(traj)
+                    with atomic_open(record_path(out, cid), "wb") as fh:   # last: the cell is finished now
+                        fh.write(rec)
+                    err = out / "errors" / f"{cid}.txt"
+                    if err.exists():
+                        err.unlink()
+                for cell, err in results:
+                    on_result(cell, err if err is not None or cell.id in written else "result not returned")
     finally:
         if started:
             ray.shutdown()

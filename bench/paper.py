@@ -161,6 +161,69 @@ def _analogy_table(df: pd.DataFrame, recs: list[dict[str, Any]], everything: pd.
     return "\n".join(rows) + "\n"
 
 
+def _drl_section(df: pd.DataFrame, recs: list[dict[str, Any]]) -> list[str]:
+    """"The paper's DDPG against current DRL": the paper's agent next to every controller of the
+    ``drl`` suite present in the run, per case — IAE norm and offset/ε (mean over seeds, 95 %
+    bootstrap CI), t_recover where the case has events, training steps and seconds — then, computed
+    from the same numbers, where the paper's DDPG is better and where it is worse."""
+    from .stats import summarise
+    drl = [n for n, e in REGISTRY.items() if "drl" in e.suites and n in set(df.controller)]
+    if not drl:
+        return []
+    agents = [a for a in (PAPER_AGENT, PAPER_AGENT_PRETRAINED) if a in set(df.controller)] + drl
+    cases = [c for c in _paper_cases() if c.name in set(df.case)]
+
+    def vals(case: str, ctrl: str, metric: str) -> np.ndarray:
+        return df[(df.case == case) & (df.controller == ctrl) & (df.metric == metric)].value.to_numpy(dtype=float)
+
+    def cell(case: str, ctrl: str, metric: str, decimals: int) -> str:
+        v = vals(case, ctrl, metric)
+        if v.size == 0:
+            return "—"
+        s = summarise(v)
+        n, n_finite = int(s["n"]), int(s["n_finite"])
+        if metric == "t_recover":
+            return f"{fmt(s['mean'], 0)} ({n_finite}/{n})" if n_finite else f"never (0/{n})"
+        ci = "" if n_finite < 2 or s["ci_low"] == s["ci_high"] else \
+            f" [{fmt(s['ci_low'], decimals)}, {fmt(s['ci_high'], decimals)}]"
+        return f"{fmt(s['mean'], decimals)}{ci}"
+
+    def train(case: str, ctrl: str, key: str) -> str:
+        v = [float(r["prepare"][key]) for r in recs if r["cell"]["controller"] == ctrl and r["cell"]["case"] == case
+             and isinstance((r.get("prepare") or {}).get(key), (int, float))]
+        return fmt(float(np.mean(v)), 0) if v else "—"
+
+    lines = ["## The paper's DDPG against current DRL", "",
+             f"The paper's agent (`{PAPER_AGENT}`, its online variant on cases with plant changes) next to "
+             f"Stable-Baselines3's agents of `python -m bench run --suite drl` ({', '.join(f'`{d}`' for d in drl)}: "
+             "SB3's defaults except [400, 300] networks and, for TD3/DDPG, σ = 0.1 Gaussian action noise; "
+             "trained on the same training episodes, reward and observation; a case with plant changes "
+             "deploys the agent trained on its pretrain case without further learning). Mean over seeds "
+             "[95 % bootstrap CI]; t_recover: mean of the seeds that recovered (recovered/seeds); training: "
+             "environment steps and seconds per seed.", "",
+             "| case | agent | IAE norm | offset/ε | t_recover [s] | training steps | training s |",
+             "|---|---|---|---|---|---|---|"]
+    for case in cases:
+        for ctrl in agents:
+            if vals(case.name, ctrl, "iae_norm").size == 0:
+                continue
+            tr = cell(case.name, ctrl, "t_recover", 0) if case.events else "—"
+            lines.append(f"| {case.name} | {ctrl} | {cell(case.name, ctrl, 'iae_norm', 2)} | "
+                         f"{cell(case.name, ctrl, 'offset_over_eps', 2)} | {tr} | {train(case.name, ctrl, 'train_steps')} | "
+                         f"{train(case.name, ctrl, 'train_s')} |")
+    better, worse = [], []
+    for case in cases:
+        ours = _val(df, case.name, PAPER_AGENT, "offset_over_eps")
+        for ctrl in drl:
+            theirs = _val(df, case.name, ctrl, "offset_over_eps")
+            if math.isnan(ours) or math.isnan(theirs):
+                continue
+            (better if ours < theirs else worse).append(f"{case.name} vs {ctrl} ({fmt(ours, 2)} against {fmt(theirs, 2)})")
+    lines += ["", f"Offset/ε, mean over seeds — the paper's DDPG is better on: {'; '.join(better) or 'none'}. "
+              f"It is worse on: {'; '.join(worse) or 'none'}.", ""]
+    return lines
+
+
 def _figures_link(run_dir: Path, out: Path) -> str:
     """The run's figures folder relative to the report (the report links, never copies)."""
     return Path(os.path.relpath(run_dir.resolve() / "figures", out.resolve())).as_posix()
@@ -225,6 +288,7 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
         if (run_dir / "figures" / name).exists():
             lines += [f"### {title}", "", f"![{title}]({figures}/{name})", ""]
     lines += ["## Section 7: DRL controller analogy with MPC, with numbers", "", _analogy_table(df, recs, everything), ""]
+    lines += _drl_section(df, recs)
     summary = run_dir / "summary.md"
     if summary.exists():
         lines += ["## Full tables", "", "From the run's `summary.md`:", ""]

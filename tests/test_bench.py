@@ -171,3 +171,23 @@ def test_check_refuses_a_broken_baseline_in_one_line(run_dir, tmp_path, capsys, 
     assert main(["check", str(run_dir), "--baseline", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert why in err and len(err.splitlines()) == 1
+
+
+def test_paper_report_drl_section_is_computed_from_the_rows():
+    """The section "the paper's DDPG against current DRL": one row per agent and case, mean and
+    bootstrap CI over seeds, recovered seeds counted, and the better/worse sentence from the means."""
+    from bench.paper import _drl_section
+    rows = []
+    for seed, (o_ddpg, o_td3, tr) in enumerate([(1.0, 0.5, 300.0), (2.0, 0.7, float("nan")), (3.0, 0.6, 500.0)]):
+        for case, ctrl, off in (("siso", "ddpg", o_ddpg), ("siso", "td3", o_td3), ("mimo", "ddpg", 0.5), ("mimo", "td3", 8.0)):
+            rows += [(case, "nominal", ctrl, seed, "offset_over_eps", off), (case, "nominal", ctrl, seed, "iae_norm", 2 * off)]
+        rows += [("plant_change", "nominal", "td3", seed, "t_recover", tr), ("plant_change", "nominal", "td3", seed, "iae_norm", 1.0),
+                 ("plant_change", "nominal", "td3", seed, "offset_over_eps", 0.1)]
+    df = pd.DataFrame(rows, columns=["case", "scenario", "controller", "seed", "metric", "value"])
+    recs = [{"cell": {"case": "siso", "controller": "td3"}, "prepare": {"train_steps": 20000, "train_s": 200.0}}]
+    text = "\n".join(_drl_section(df, recs))
+    assert "## The paper's DDPG against current DRL" in text
+    assert "| siso | ddpg | 4.00 [" in text and "| siso | td3 | 1.20 [" in text and "| 20000 | 200 |" in text
+    assert "| plant_change | td3 | 1.00 | 0.10 | 400 (2/3) |" in text
+    assert "better on: mimo vs td3 (0.50 against 8.00)" in text and "worse on: siso vs td3 (2.00 against 0.60)" in text
+    assert _drl_section(df[df.controller == "ddpg"], recs) == []     # no DRL rows: no section

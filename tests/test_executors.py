@@ -89,3 +89,21 @@ def test_ray_missing_is_one_line_naming_the_extra(monkeypatch, tmp_path, capsys)
     assert main(["run", *ARGS, "--executor", "ray", "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "[ray]" in err
+
+
+def test_pretrained_tasks_run_in_a_second_wave_and_every_agent_file_is_shipped(tmp_path):
+    """A learner on a case with a pretrain case (plant_change ← siso) waits for the first wave, so
+    it gets the agent trained there instead of training it again on its node; SB3 models (.zip +
+    .json) travel like DDPG checkpoints, locks and temporaries do not."""
+    from bench.executors import _is_agent_file, _waves
+    from bench.experiment import Cell
+    tasks = [[Cell("plant_change", "td3", 0)], [Cell("siso", "td3", 0)], [Cell("plant_change", "pid", 0)],
+             [Cell("plant_change", "ddpg_pretrained", 1)], [Cell("mimo", "ddpg", 0)]]
+    first, second = _waves(tasks)
+    assert [t[0].id for t in first] == ["siso__td3__seed0", "plant_change__pid__seed0", "mimo__ddpg__seed0"]
+    assert [t[0].id for t in second] == ["plant_change__td3__seed0", "plant_change__ddpg_pretrained__seed1"]
+    assert _waves([[Cell("siso", "pid", 0)]]) == [[[Cell("siso", "pid", 0)]]]
+    for name, shipped in (("a.pt", True), ("m.zip", True), ("m.json", True), ("m.lock", False),
+                          ("a.pt.tmp.12", False), ("a.pt.invalid.2026.1", False)):
+        (tmp_path / name).write_bytes(b"x")
+        assert _is_agent_file(tmp_path / name) == shipped, name
