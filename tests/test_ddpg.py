@@ -359,6 +359,30 @@ def test_learning_switch_probe_tests_the_deterministic_policy():
         LearningSwitch(np.array([0.1]), 10, 0.5, 3.0, probe_every=100)
 
 
+def test_learning_switch_probe_abort_ends_a_clearly_failing_probe_early():
+    """A probe whose policy error is 5ε (above the 3ε large-error rule): with probe_abort = 20 learning
+    resumes after 20 probe steps; without it only at the end of the 30-step window; a
+    probe with a small error is not cut short."""
+    ysp = np.array([2.0])
+    for abort, resume_at, reason in ((20, 120, "large"), (None, 130, "large")):
+        sw = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, persist_on=1.0,
+                            persist_window=30, probe_every=100, probe_abort=abort)
+        for _ in range(100):
+            sw.update(ysp + 0.8, ysp)            # learning (8ε: noise and a poor policy)
+        assert sw.toggles == [(100, False)] and sw.reasons == ["probe"]
+        steps = next(k for k in range(1, 100) if sw.update(ysp + 0.5, ysp))
+        assert 100 + steps == resume_at and sw.reasons[-1] == reason
+    sw = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, persist_on=1.0,
+                        persist_window=30, probe_every=100, probe_abort=20)
+    for _ in range(100):
+        sw.update(ysp + 0.8, ysp)
+    for _ in range(30):
+        sw.update(ysp + 0.05, ysp)               # 0.5ε: the probe passes, learning stays off
+    assert not sw.learning and sw.toggles == [(100, False)]
+    with pytest.raises(ValueError, match="switch_probe_abort"):
+        DDPGConfig(switch_probe_abort=0)
+
+
 def test_sample_recent_draws_only_the_latest_transitions():
     cfg = DDPGConfig("quick", batch_size=8, replay_size=50, replay_filter=False)
     agent = DDPGAgent(Scaling.for_plant(plants.make_case("siso").plant, False), cfg)

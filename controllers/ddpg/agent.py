@@ -184,11 +184,14 @@ class LearningSwitch:
     deterministic policy already tracks.  So after every ``probe_every`` learning steps (since the
     start, a turn-on or the last probe) learning (and noise) stops for a test: for its first
     ``persist_window`` steps only the persistent-offset rule decides — learning resumes if their
-    mean ``max_i |e_i|/ε_i`` exceeds ``persist_on``, else it stays off and the usual rules apply."""
+    mean ``max_i |e_i|/ε_i`` exceeds ``persist_on``, else it stays off and the usual rules apply.
+    ``probe_abort`` (None: off): a probe that is clearly failing ends early — after this many probe
+    steps, learning resumes as soon as their mean ``max_i |e_i|/ε_i`` exceeds ``on``."""
 
     def __init__(self, eps: np.ndarray, window: int, off: float, on: float, min_steps: int = 0,
                  enabled: bool = True, statistic: str = "mean", persist_on: float | None = None,
-                 persist_window: int = 100, min_on_steps: int = 0, probe_every: int | None = None) -> None:
+                 persist_window: int = 100, min_on_steps: int = 0, probe_every: int | None = None,
+                 probe_abort: int | None = None) -> None:
         if statistic not in ("mean", "abs"):
             raise ValueError(f"switch statistic {statistic!r} is unknown; allowed: ['abs', 'mean']")
         if persist_window < 1:
@@ -196,6 +199,7 @@ class LearningSwitch:
         if probe_every is not None and (probe_every < 1 or persist_on is None):
             raise ValueError(f"probe_every must be ≥ 1 and needs persist_on, got {probe_every!r}, {persist_on!r}")
         self.probe_every = None if probe_every is None else int(probe_every)
+        self.probe_abort = None if probe_abort is None else int(probe_abort)
         self.eps = np.asarray(eps, dtype=float)
         self.window, self.off, self.on, self.min_steps = int(window), float(off), float(on), int(min_steps)
         self.enabled, self.statistic = enabled, statistic
@@ -270,6 +274,9 @@ class LearningSwitch:
         elif (self.learning and self.probe_every is not None and self._since_on >= self.probe_every
               and self.steps_learning >= self.min_steps):
             self._toggle(False, "probe")
+        elif (not self.learning and self._probing and not persist_full and self.probe_abort is not None
+              and len(self._off_abs) >= self.probe_abort and sum(self._off_abs) / len(self._off_abs) > self.on):
+            self._toggle(True, "large")   # a probe failing clearly: stop it early
         elif not self.learning and self._probing and not persist_full:
             pass                        # a probe's test window: only the persistent rule, at its end
         elif not self.learning and self.mean_abs > self.on:

@@ -115,6 +115,8 @@ class DDPGConfig:
     switch_probe_every: int | None = None  # ours: after this many learning steps (since a turn-on or the last
                                       #   probe), stop learning and noise to test the deterministic policy
                                       #   (needs switch_persist_on; None: no probes)
+    switch_probe_abort: int | None = None  # ours: after this many probe steps, a probe whose mean |y − y_sp|
+                                      #   exceeds switch_on·ε ends early (None: probes run their full window)
 
     # --- online learning (cases with plant changes, paper case 4) -------------------------------
     online_warmup_steps: int = 200    # ours: random-action steps of the online run (≪ 50 000)
@@ -230,6 +232,8 @@ class DDPGConfig:
         if self.switch_probe_every is not None and (self.switch_probe_every < 1 or self.switch_persist_on is None):
             raise ValueError(f"switch_probe_every must be ≥ 1 and needs switch_persist_on, got "
                              f"{self.switch_probe_every!r}, {self.switch_persist_on!r}")
+        if self.switch_probe_abort is not None and self.switch_probe_abort < 1:
+            raise ValueError(f"switch_probe_abort must be ≥ 1 or None, got {self.switch_probe_abort!r}")
         if self.online_recent is not None and self.online_recent < 1:
             raise ValueError(f"online_recent must be ≥ 1 or None, got {self.online_recent!r}")
         for k in ("randomize_gain", "randomize_time"):
@@ -247,7 +251,7 @@ class DDPGConfig:
                               "online_noise_sigma", "online_fresh_replay", "pretrain_steps", "learning_switch",
                               "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps",
                               "switch_persist_on", "switch_persist_window", "switch_min_on_steps",
-                              "switch_probe_every", "online_recent"})
+                              "switch_probe_every", "switch_probe_abort", "online_recent"})
 
     #: fields added after agents were cached: part of the key only when set, so that the keys of
     #: every configuration without them (and their cached agents) stay what they were
