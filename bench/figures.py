@@ -94,15 +94,22 @@ def response_figure(run_dir: Path, case: str, out: Path, window: tuple[int, int]
 
 
 def _curve(rec: dict[str, Any]) -> np.ndarray | None:
+    """``(2, episodes)``: the episode returns of a record's learning curve and the environment
+    step at each episode's end (the episode count × 200 where a record has no steps)."""
     curve = (rec.get("prepare") or {}).get("learning_curve") or []
-    vals = [e.get("return") if isinstance(e, dict) else e for e in curve]
-    vals = [v for v in vals if v is not None]
-    return np.asarray(vals, dtype=float) if vals else None
+    pts = [(e.get("return"), e.get("step")) if isinstance(e, dict) else (e, None) for e in curve]
+    pts = [(r, s) for r, s in pts if r is not None]
+    if not pts:
+        return None
+    steps = [s if s is not None else 200 * (i + 1) for i, (_, s) in enumerate(pts)]
+    return np.asarray([[r for r, _ in pts], steps], dtype=float)
 
 
 def learning_curves_figure(run_dir: Path, out: Path) -> Path | None:
     """Per case, the episode returns of every learning controller trained offline (mean over
-    seeds and the min–max band)."""
+    seeds and the min–max band) against environment steps on a log axis, so agents with budgets
+    of 12 000 to 250 000 steps share one panel; a case that deploys an agent trained on its
+    pretrain case shows that training."""
     by_case: dict[str, dict[str, list[np.ndarray]]] = {}
     for r in load_records(run_dir):
         if r["cell"].get("scenario", "nominal") != "nominal":
@@ -119,17 +126,19 @@ def learning_curves_figure(run_dir: Path, out: Path) -> Path | None:
         for ctrl in ordered(by_case[case], controller_names()):
             curves = by_case[case][ctrl]
             label, color = label_color(ctrl)
-            n = min(len(c) for c in curves)
-            A = np.stack([c[:n] for c in curves])
+            n = min(c.shape[1] for c in curves)
+            A = np.stack([c[0, :n] for c in curves])
+            x = np.mean([c[1, :n] for c in curves], axis=0)   # environment steps (seeds align by episode)
             k = max(1, n // 50)
             if k > 1:  # moving average for readability
                 A = np.stack([np.convolve(a, np.ones(k) / k, mode="valid") for a in A])
-            x = np.arange(A.shape[1]) + k
+                x = x[k - 1:]
             ax.plot(x, A.mean(axis=0), color=color, label=f"{label}: mean of {len(curves)} seeds")
             if len(curves) > 1:
                 ax.fill_between(x, A.min(axis=0), A.max(axis=0), color=color, alpha=0.2)
         ax.set_title(case)
-        ax.set_xlabel("episode")
+        ax.set_xscale("log")
+        ax.set_xlabel("environment steps (log)")
         ax.set_ylabel("episode return (moving average)")
         ax.legend(fontsize=8)
     fig.suptitle("Learning curves (paper Fig. 6); bands: min–max over seeds")
