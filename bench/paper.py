@@ -191,7 +191,7 @@ def _drl_section(df: pd.DataFrame, recs: list[dict[str, Any]]) -> list[str]:
     def train(case: str, ctrl: str, key: str) -> str:
         v = [float(r["prepare"][key]) for r in recs if r["cell"]["controller"] == ctrl and r["cell"]["case"] == case
              and isinstance((r.get("prepare") or {}).get(key), (int, float))]
-        return fmt(float(np.mean(v)), 0) if v else "—"
+        return f"{float(np.mean(v)):.0f}" if v else "—"
 
     lines = ["## The paper's DDPG against current DRL", "",
              f"The paper's agent (`{PAPER_AGENT}`, its online variant on cases with plant changes) next to "

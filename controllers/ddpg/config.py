@@ -305,6 +305,8 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "batch_size": 256,            # lower plateau (Table 1: 32)
             "select_every": 10_000,       # checkpoint selection on 20 fixed training episodes
             "action_basis": "svd",        # actions along the singular directions of the nominal gain
+            "precision": "bf16",          # the products in bfloat16 (minibatch 256: ≈ 1.6× the fp32 updates/s);
+                                          #   paper/decisions.md "DDPG in bfloat16"
         },
         "hvac": {
             "reward": "linear",           # eq. 17 (eq. 18 did not learn)
