@@ -15,7 +15,7 @@ import pandas as pd
 
 import plants
 
-from .experiment import Cell, _single_thread, build_controller
+from .experiment import _single_thread
 from .io import atomic_write_text
 from .metrics import compute_metrics
 from .profiles import case_names, controller_entry, controllers_for_case, get_profile
@@ -91,9 +91,8 @@ def _prepared(case: str, ctrl: str, profile: Any, options: dict[str, Any]) -> tu
     """``(case, prepared controller, prepare seconds)`` of ``ctrl`` on ``case`` (seed 0) with
     ``options`` over the profile's configuration."""
     import controllers
-    case_obj, c = build_controller(Cell(case, ctrl, 0), profile)
-    if options:
-        c = controllers.make_controller(ctrl, case_obj, **{**profile.controller_config(ctrl, 0), **options})
+    case_obj = plants.make_case(case, seed=0)
+    c = controllers.make_controller(ctrl, case_obj, **{**profile.controller_config(ctrl, 0), **options})
     t0 = time.perf_counter()
     c.prepare(progress=False)
     return case_obj, c, time.perf_counter() - t0

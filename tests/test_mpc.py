@@ -100,35 +100,28 @@ def test_nmpc_fallback_solver_is_counted(monkeypatch: pytest.MonkeyPatch) -> Non
     """A failing primary solve goes to IPOPT from the same warm start and is counted; without a
     fallback solver the same step is a counted solve failure."""
     case = plants.make_case("siso")
-    ctl = make_controller("nmpc", case)
-    ctl.prepare()
-    primary, calls = ctl._solver, {"n": 0}
-
-    def failing(*args, **kw):   # every 7th call of the primary raises (as CasADi does on NaN)
-        calls["n"] += 1
-        if calls["n"] % 7 == 0:
-            raise RuntimeError("simulated solver failure")
-        return primary(*args, **kw)
-    failing.stats = primary.stats
-    ctl._solver = failing
-    traj = run_closed_loop(case, ctl)
     n_failed = case.n_steps // 7
+
+    def run_failing_every_7th(**config):
+        """A closed loop whose primary solver raises on every 7th call (as CasADi does on NaN)."""
+        ctl = make_controller("nmpc", case, **config)
+        ctl.prepare()
+        primary, calls = ctl._solver, {"n": 0}
+
+        def failing(*args, **kw):
+            calls["n"] += 1
+            if calls["n"] % 7 == 0:
+                raise RuntimeError("simulated solver failure")
+            return primary(*args, **kw)
+        failing.stats = primary.stats
+        ctl._solver = failing
+        return run_closed_loop(case, ctl)
+
+    traj = run_failing_every_7th()
     assert traj.stats["fallback_solves"] == n_failed and traj.stats["solve_failures"] == 0
     ref = closed_loop("nmpc", "siso")[3]
     assert np.max(np.abs(traj.u - ref.u)) < 1e-6 * np.ptp(ref.u)   # IPOPT's answer, same loop
-
-    ctl2 = make_controller("nmpc", case, fallback_solver=None)
-    ctl2.prepare()
-    primary2, calls["n"] = ctl2._solver, 0
-
-    def failing2(*args, **kw):
-        calls["n"] += 1
-        if calls["n"] % 7 == 0:
-            raise RuntimeError("simulated solver failure")
-        return primary2(*args, **kw)
-    failing2.stats = primary2.stats
-    ctl2._solver = failing2
-    traj2 = run_closed_loop(case, ctl2)
+    traj2 = run_failing_every_7th(fallback_solver=None)
     assert traj2.stats["solve_failures"] == n_failed and traj2.stats["fallback_solves"] == 0
 
 

@@ -19,7 +19,12 @@ from typing import Any
 
 from ..base import check_field_types
 
-__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "BOOKKEEPING", "changes_from_table1"]
+__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "BOOKKEEPING", "PRECISIONS", "changes_from_table1"]
+
+#: the matrix-product precisions of the update: "fp32"; "bf16" = the nine products in bfloat16
+#: (operands rounded to bf16, the CPU's bf16 matrix units, products rounded to bf16), everything
+#: else — master weights, gradients, Adam moments, targets, batch norm — in float32
+PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass(init=False)
@@ -239,8 +244,8 @@ class DDPGConfig:
         for k in ("randomize_gain", "randomize_time"):
             if not 0.0 <= getattr(self, k) < 0.5:
                 raise ValueError(f"{k} must lie in [0, 0.5), got {getattr(self, k)!r}")
-        if self.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
         if not self.switch_off < self.switch_on:
             raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
 

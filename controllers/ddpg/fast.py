@@ -37,14 +37,11 @@ import numpy as np
 import torch
 
 from . import kernels as K
+from .config import PRECISIONS
 from .networks import Actor, Batch, Critic, init_networks
 
 __all__ = ["FastDDPG", "PRECISIONS", "bf16_support", "warm_up_kernels"]
 
-#: the matrix-product precisions of the update: "fp32"; "bf16" = the nine products in bfloat16
-#: (operands rounded to bf16, the CPU's bf16 matrix units, products rounded to bf16), everything
-#: else — master weights, gradients, Adam moments, targets, batch norm — in float32
-PRECISIONS = ("fp32", "bf16")
 
 
 def bf16_support() -> str | None:
