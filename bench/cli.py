@@ -85,6 +85,8 @@ def _parser() -> argparse.ArgumentParser:
     pp.add_argument("--out", default="paper", help="output folder (default paper/)")
     pp.add_argument("--paper-run", default=None,
                     help="also report a run of profile 'paper' (DDPG with Table 1 exactly), e.g. results/paper_ddpg")
+    pp.add_argument("--change-run", default=None,
+                    help="a run of the plant-change cells with more seeds for their section, e.g. results/change_seeds")
     return p
 
 
@@ -295,10 +297,11 @@ def cmd_paper(a: argparse.Namespace) -> int:
     from .paper import write_paper_report
     run_dir = _run_folder(a.run_dir)
     paper_run = _run_folder(a.paper_run) if a.paper_run else None
-    for folder in (run_dir, paper_run):
+    change_run = _run_folder(a.change_run) if a.change_run else None
+    for folder in (run_dir, paper_run, change_run):
         if folder is not None:
             _refresh_metrics(folder)
-    path = write_paper_report(run_dir, Path(a.out), paper_run=paper_run)
+    path = write_paper_report(run_dir, Path(a.out), paper_run=paper_run, change_run=change_run)
     print(f"wrote {path}")
     return 0
 

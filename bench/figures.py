@@ -145,6 +145,53 @@ def learning_curves_figure(run_dir: Path, out: Path) -> Path | None:
     return _save(fig, out)
 
 
+#: running-mean window [steps] of the per-seed error lines of ``seeds_figure``
+SEEDS_SMOOTH = 50
+
+
+def seeds_figure(run_dir: Path, case: str, out: Path) -> Path | None:
+    """A case with plant changes, every seed of every learning controller in the run: the error
+    max_j |y_j − y_sp,j|/ε_j (running mean over ``SEEDS_SMOOTH`` steps, log axis) over the whole
+    run, one line per seed, one panel per controller; dash-dotted: the changes; dots: t_learn and
+    t_recover of each seed (metrics of the run)."""
+    from .metrics import plant_change_metrics
+    files: dict[str, list[Path]] = {}
+    for p in sorted((run_dir / "trajectories").glob(f"{case}__*__seed*.npz")):
+        ctrl = p.name[len(case) + 2:p.name.rindex("__seed")]
+        if not is_deterministic(ctrl):
+            files.setdefault(ctrl, []).append(p)
+    if not files:
+        return None
+    ctrls = ordered(files, controller_names())
+    fig, axes = plt.subplots(len(ctrls), 1, figsize=(9, 2.6 * len(ctrls) + 0.6), sharex=True, squeeze=False)
+    cmap = plt.get_cmap("viridis")
+    for ax, ctrl in zip(axes[:, 0], ctrls):
+        paths = sorted(files[ctrl], key=lambda q: int(q.stem.rsplit("seed", 1)[1]))
+        for k, path in enumerate(paths):
+            tr = Trajectory.load(str(path))
+            e = np.max(np.abs(tr.y - tr.y_sp) / tr.eps, axis=1)
+            w = min(SEEDS_SMOOTH, len(e))
+            sm = np.concatenate([np.cumsum(e[:w - 1]) / np.arange(1, w), np.convolve(e, np.ones(w) / w, mode="valid")])
+            color = cmap(k / max(1, len(paths) - 1) * 0.9)
+            ax.plot(tr.t, sm, color=color, lw=1.0, label=f"seed {tr.seed}")
+            if tr.events:
+                m = plant_change_metrics(tr.y, tr.y_sp, tr.eps, tr.dt, tr.events[0])
+                for t_mark in (m["t_learn"], tr.events[0] * tr.dt + m["t_recover"]):
+                    if np.isfinite(t_mark):
+                        i = min(len(e) - 1, int(round(t_mark / tr.dt)))
+                        ax.plot(t_mark, sm[i], "o", color=color, ms=4)
+            for ev in tr.events:
+                ax.axvline(ev * tr.dt, color="grey", ls="-.", lw=1)
+        ax.axhline(1.0, color="k", ls="--", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_ylabel("|e|/ε (running mean)")
+        ax.set_title(f"{label_color(ctrl)[0]}: {len(paths)} seeds", fontsize=9)
+        ax.legend(fontsize=7, ncol=min(5, len(paths)), loc="upper right")
+    axes[-1, 0].set_xlabel(f"time [{_labels(case)[2]}]")
+    fig.suptitle(f"{case}: every seed (dots: t_learn, t_recover; dashed: ε; dash-dotted: the plant change)")
+    return _save(fig, out)
+
+
 def _metric(df: pd.DataFrame, metric: str) -> tuple[pd.DataFrame, list[str]]:
     """The rows of one metric and the cases present, in registry order."""
     sub = df[df.metric == metric]
@@ -256,6 +303,7 @@ def write_figures(run_dir: str | Path) -> list[Path]:
             t = events[0].t
             made.append(response_figure(run_dir, case, fdir / f"{case}_zoom.png",
                                         window=(max(0, t - ZOOM_BEFORE), t + ZOOM_AFTER)))
+            made.append(seeds_figure(run_dir, case, fdir / f"{case}_seeds.png"))
     made.append(learning_curves_figure(run_dir, fdir / LEARNING_CURVES))
     made.append(act_time_figure(df, fdir / "act_time.png"))
     made.append(iae_bars_figure(df, fdir / "iae_norm.png"))

@@ -224,6 +224,68 @@ def _drl_section(df: pd.DataFrame, recs: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _change_section(run_dir: Path, everything: pd.DataFrame, out: Path, change_run: Path | None) -> list[str]:
+    """Per case with plant changes: t_learn and t_recover of every seed of the paper's online
+    agent and its pretrained variant (from ``change_run``, a run of those cells with more seeds, or
+    the main run), the paper's claim beside, the per-seed figure, and from the main run's stress
+    suite the other plant changes (the ``change-*`` scenarios): recovered seeds and mean t_recover."""
+    from .stats import summarise
+    src = change_run if change_run is not None else run_dir
+    sdf = with_scenario(pd.read_csv(src / "metrics.csv")) if change_run is not None else everything
+    sdf = sdf[sdf.scenario == "nominal"]
+    agents = [a for a in (PAPER_AGENT, PAPER_AGENT_PRETRAINED) if a in set(sdf.controller)]
+    lines: list[str] = []
+    for case in _paper_cases():
+        if not case.events or not agents or case.name not in set(sdf.case):
+            continue
+        sub = sdf[sdf.case == case.name]
+        seeds = sorted(int(x) for x in sub[sub.controller.isin(agents)].seed.unique())
+
+        def one(ctrl: str, seed: int, metric: str) -> float:
+            v = sub[(sub.controller == ctrl) & (sub.seed == seed) & (sub.metric == metric)].value.to_numpy(dtype=float)
+            return float(v[0]) if v.size else float("nan")
+
+        def t(v: float) -> str:
+            return "—" if math.isnan(v) else fmt(v, 0)
+
+        head = " | ".join(f"`{a}` t_learn [s] | `{a}` t_recover [s]" for a in agents)
+        rows = [f"| seed | {head} |", "|---|" + "---|" * (2 * len(agents))]
+        for seed in seeds:
+            rows.append(f"| {seed} | " + " | ".join(f"{t(one(a, seed, 't_learn'))} | {t(one(a, seed, 't_recover'))}"
+                                                    for a in agents) + " |")
+        summary = []
+        for a in agents:
+            for metric in ("t_learn", "t_recover"):
+                s_ = summarise(np.asarray([one(a, seed, metric) for seed in seeds], dtype=float))
+                summary.append(f"{fmt(s_['mean'], 0) if s_['n_finite'] else 'never'} ({int(s_['n_finite'])}/{int(s_['n'])})")
+        rows.append("| mean of the seeds that got there (count) | " + " | ".join(summary) + " |")
+        title, claim = case.paper
+        lines += [f"## {title}: every seed", "",
+                  f"From `{src}` ({len(seeds)} seeds). `{PAPER_AGENT}` learns online from scratch; "
+                  f"`{PAPER_AGENT_PRETRAINED}` is trained on `{case.pretrain_case}` first, then learns online. "
+                  "t_learn: first time the output stays within ε for the hold steps; t_recover: the same, "
+                  "counted from the change; — : never. The paper: " + claim, "", *rows, ""]
+        fig = src / "figures" / f"{case.name}_seeds.png"
+        if fig.exists():
+            lines += [f"![{case.name}: every seed]({_figures_link(src, out)}/{fig.name})", ""]
+        ch = everything[(everything.case == case.name) & everything.scenario.str.startswith("change-")
+                        & everything.controller.isin(agents) & (everything.metric == "t_recover")]
+        if not ch.empty:
+            rows = [f"| scenario of the stress suite | " + " | ".join(f"`{a}` t_recover [s] (recovered)" for a in agents) + " |",
+                    "|---|" + "---|" * len(agents)]
+            for scen in sorted(ch.scenario.unique()):
+                cells = []
+                for a in agents:
+                    s_ = summarise(ch[(ch.scenario == scen) & (ch.controller == a)].value.to_numpy(dtype=float))
+                    cells.append(f"{fmt(s_['mean'], 0) if s_['n_finite'] else 'never'} "
+                                 f"({int(s_['n_finite'])}/{int(s_['n'])})")
+                rows.append(f"| {scen} | " + " | ".join(cells) + " |")
+            lines += [f"Other plant changes at the same time (the stress suite's `change-*` scenarios of `{run_dir}`; "
+                      "the learning switch was chosen on other changes and setpoints, `paper/decisions.md` "
+                      "\"Case 4\"):", "", *rows, ""]
+    return lines
+
+
 def _figures_link(run_dir: Path, out: Path) -> str:
     """The run's figures folder relative to the report (the report links, never copies)."""
     return Path(os.path.relpath(run_dir.resolve() / "figures", out.resolve())).as_posix()
@@ -257,8 +319,10 @@ def _paper_settings_section(paper_run: Path, out: Path) -> list[str]:
     return lines
 
 
-def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run: str | Path | None = None) -> Path:
-    """``paper_run``: optionally a run of profile ``paper`` (DDPG with Table 1) reported beside."""
+def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run: str | Path | None = None,
+                       change_run: str | Path | None = None) -> Path:
+    """``paper_run``: optionally a run of profile ``paper`` (DDPG with Table 1) reported beside;
+    ``change_run``: optionally a run of the plant-change cells with more seeds (its own section)."""
     run_dir, out = Path(run_dir), Path(out)
     everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))
     df = everything[everything.scenario == "nominal"]
@@ -287,6 +351,7 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
     for title, name in figs:
         if (run_dir / "figures" / name).exists():
             lines += [f"### {title}", "", f"![{title}]({figures}/{name})", ""]
+    lines += _change_section(run_dir, everything, out, Path(change_run) if change_run is not None else None)
     lines += ["## Section 7: DRL controller analogy with MPC, with numbers", "", _analogy_table(df, recs, everything), ""]
     lines += _drl_section(df, recs)
     summary = run_dir / "summary.md"

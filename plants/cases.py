@@ -258,7 +258,8 @@ def _make_plant_change(seed: int) -> Case:
         _sample_setpoint=_siso_setpoint, _sample_x0=_siso_x0,
         description="paper machine, setpoint 2 % for 6000 s; gain doubles (0.05 → 0.10) at t = 3000 s",
         paper=("Case 4, plant change (Figs. 13–14)", "Online learning at setpoint 2: learned by ≈ 2700 s; "
-               "after the gain doubled, re-learned ≈ 1500 s after the change."),
+               "after the gain doubled, re-learned ≈ 1500 s after the change (the journal version: ≈ 1900 s and "
+               "≈ 400 s)."),
     )
 
 

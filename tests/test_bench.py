@@ -126,12 +126,13 @@ def test_report_and_paper_are_written(run_dir, tmp_path):
     text = (run_dir / "summary.md").read_text()
     assert "## siso" in text and "## Plant change" in text and "## Compute cost" in text
     for f in ("siso_response.png", "mimo_response.png", "hvac_response.png", "plant_change_response.png",
-              "plant_change_zoom.png", "learning_curves.png", "act_time.png", "iae_norm.png"):
+              "plant_change_zoom.png", "plant_change_seeds.png", "learning_curves.png", "act_time.png", "iae_norm.png"):
         assert (run_dir / "figures" / f).stat().st_size > 5000, f
     out = tmp_path / "paper"
     assert main(["paper", str(run_dir), "--out", str(out)]) == 0
     paper = (out / "README.md").read_text()
     assert "7.1 Model" in paper and "7.5 Optimisation" in paper and "≈ 2700 s" in paper
+    assert "## Case 4, plant change (Figs. 13–14): every seed" in paper and "plant_change_seeds.png" in paper
     # the report links the run's figures (relative to itself), it does not copy them
     assert not (out / "figures").exists()
     links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", paper)
@@ -171,6 +172,25 @@ def test_check_refuses_a_broken_baseline_in_one_line(run_dir, tmp_path, capsys, 
     assert main(["check", str(run_dir), "--baseline", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert why in err and len(err.splitlines()) == 1
+
+
+def test_paper_report_change_section_gives_every_seed_and_the_other_changes(tmp_path):
+    """Case 4 "every seed": t_learn/t_recover per seed and agent, the count of seeds that got
+    there, and per change-* scenario of the stress suite the recovered seeds."""
+    from bench.paper import _change_section
+    rows = []
+    for seed, (tl, tr, tr_p) in enumerate([(2000.0, 1400.0, 700.0), (float("nan"), float("nan"), 1500.0)]):
+        rows += [("plant_change", "nominal", "ddpg", seed, "t_learn", tl), ("plant_change", "nominal", "ddpg", seed, "t_recover", tr),
+                 ("plant_change", "nominal", "ddpg_pretrained", seed, "t_learn", 250.0),
+                 ("plant_change", "nominal", "ddpg_pretrained", seed, "t_recover", tr_p),
+                 ("plant_change", "change-gain-0.5", "ddpg", seed, "t_recover", float("nan")),
+                 ("plant_change", "change-gain-0.5", "ddpg_pretrained", seed, "t_recover", 900.0 + seed)]
+    df = pd.DataFrame(rows, columns=["case", "scenario", "controller", "seed", "metric", "value"])
+    text = "\n".join(_change_section(tmp_path, df, tmp_path, None))
+    assert "| 0 | 2000 | 1400 | 250 | 700 |" in text and "| 1 | — | — | 250 | 1500 |" in text
+    assert "| mean of the seeds that got there (count) | 2000 (1/2) | 1400 (1/2) | 250 (2/2) | 1100 (2/2) |" in text
+    assert "| change-gain-0.5 | never (0/2) | 900 (2/2) |" in text
+    assert _change_section(tmp_path, df[df.controller == "pid"], tmp_path, None) == []
 
 
 def test_paper_report_drl_section_is_computed_from_the_rows():

@@ -147,6 +147,26 @@ def test_training_is_identical_with_a_cold_and_a_warm_numba_cache(tmp_path):
     assert runs[0].stdout.split()[-1] == runs[1].stdout.split()[-1]
 
 
+def test_training_is_identical_with_256_and_512_bit_vectors(tmp_path):
+    # kernels._wide_vectors compiles with 512-bit vectors on an AVX-512 CPU: a speed setting that
+    # must not change a bit (without re-association the vector width cannot change a rounding)
+    import os
+    import subprocess
+    import sys
+    import llvmlite.binding as ll
+    narrow = ll.get_host_cpu_features().flatten()
+    out = []
+    for features in (None, narrow):
+        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CPU_FEATURES"}
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / f"numba{len(out)}")
+        if features is not None:
+            env["NUMBA_CPU_FEATURES"] = features
+        r = subprocess.run([sys.executable, "-c", _COLD_WARM], env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out.append(r.stdout.split()[-1])
+    assert out[0] == out[1]
+
+
 def test_fast_update_equals_reference_float32():
     cfg, ref, fast = _pair(2, 1, dtype=torch.float32)
     gen = torch.Generator().manual_seed(2)
@@ -357,6 +377,27 @@ def test_learning_switch_probe_tests_the_deterministic_policy():
             assert steps == 4 and sw.reasons[-1] == "persistent"                # 4·10ε/30 > 1ε
     with pytest.raises(ValueError, match="probe_every"):
         LearningSwitch(np.array([0.1]), 10, 0.5, 3.0, probe_every=100)
+
+
+def test_learning_switch_probe_after_off_waits_for_the_first_switch_off():
+    """With ``probe_after_off`` no probe interrupts the first learning phase (noise of 5–10ε: the
+    running mean never falls below 0.5ε); once learning has turned off and back on, probes run
+    every ``probe_every`` learning steps as without the option."""
+    rng = np.random.default_rng(3)
+    ysp = np.array([2.0])
+    noisy = lambda: ysp + 0.1 * (5.0 + 5.0 * rng.uniform(0, 1, 1))
+    sw = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, persist_on=1.0,
+                        persist_window=30, probe_every=100, probe_after_off=True)
+    for _ in range(500):
+        assert sw.update(noisy(), ysp)           # no probe before a first switch-off
+    for _ in range(20):
+        sw.update(ysp, ysp)                      # tracking: off by the §8.6 rule
+    assert not sw.learning and sw.reasons == ["off"]
+    k = next(k for k in range(1, 50) if sw.update(ysp + 1.0, ysp))     # an offset of 10ε: back on
+    assert sw.reasons[-1] == "large" and k < 10
+    for _ in range(100):
+        sw.update(noisy(), ysp)
+    assert not sw.learning and sw.reasons[-1] == "probe"                # probes resume with re-learning
 
 
 def test_learning_switch_probe_abort_ends_a_clearly_failing_probe_early():

@@ -186,12 +186,14 @@ class LearningSwitch:
     ``persist_window`` steps only the persistent-offset rule decides — learning resumes if their
     mean ``max_i |e_i|/ε_i`` exceeds ``persist_on``, else it stays off and the usual rules apply.
     ``probe_abort`` (None: off): a probe that is clearly failing ends early — after this many probe
-    steps, learning resumes as soon as their mean ``max_i |e_i|/ε_i`` exceeds ``on``."""
+    steps, learning resumes as soon as their mean ``max_i |e_i|/ε_i`` exceeds ``on``.
+    ``probe_after_off`` (False: probes from the start): no probes until learning has turned off
+    once — the first learning phase runs as with the §8.6 switch alone, probes serve re-learning."""
 
     def __init__(self, eps: np.ndarray, window: int, off: float, on: float, min_steps: int = 0,
                  enabled: bool = True, statistic: str = "mean", persist_on: float | None = None,
                  persist_window: int = 100, min_on_steps: int = 0, probe_every: int | None = None,
-                 probe_abort: int | None = None) -> None:
+                 probe_abort: int | None = None, probe_after_off: bool = False) -> None:
         if statistic not in ("mean", "abs"):
             raise ValueError(f"switch statistic {statistic!r} is unknown; allowed: ['abs', 'mean']")
         if persist_window < 1:
@@ -200,6 +202,7 @@ class LearningSwitch:
             raise ValueError(f"probe_every must be ≥ 1 and needs persist_on, got {probe_every!r}, {persist_on!r}")
         self.probe_every = None if probe_every is None else int(probe_every)
         self.probe_abort = None if probe_abort is None else int(probe_abort)
+        self.probe_after_off = bool(probe_after_off)
         self.eps = np.asarray(eps, dtype=float)
         self.window, self.off, self.on, self.min_steps = int(window), float(off), float(on), int(min_steps)
         self.enabled, self.statistic = enabled, statistic
@@ -272,7 +275,7 @@ class LearningSwitch:
                 and (not re_on or self._since_on >= self.min_on_steps)):
             self._toggle(False, "off")
         elif (self.learning and self.probe_every is not None and self._since_on >= self.probe_every
-              and self.steps_learning >= self.min_steps):
+              and self.steps_learning >= self.min_steps and (re_on or not self.probe_after_off)):
             self._toggle(False, "probe")
         elif (not self.learning and self._probing and not persist_full and self.probe_abort is not None
               and len(self._off_abs) >= self.probe_abort and sum(self._off_abs) / len(self._off_abs) > self.on):

@@ -120,6 +120,8 @@ class DDPGConfig:
     switch_probe_every: int | None = None  # ours: after this many learning steps (since a turn-on or the last
                                       #   probe), stop learning and noise to test the deterministic policy
                                       #   (needs switch_persist_on; None: no probes)
+    switch_probe_after_off: bool = False  # ours: probes only once learning has turned off a first time
+                                      #   (the first learning phase runs uninterrupted)
     switch_probe_abort: int | None = None  # ours: after this many probe steps, a probe whose mean |y − y_sp|
                                       #   exceeds switch_on·ε ends early (None: probes run their full window)
 
@@ -256,7 +258,8 @@ class DDPGConfig:
                               "online_noise_sigma", "online_fresh_replay", "pretrain_steps", "learning_switch",
                               "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps",
                               "switch_persist_on", "switch_persist_window", "switch_min_on_steps",
-                              "switch_probe_every", "switch_probe_abort", "online_recent"})
+                              "switch_probe_every", "switch_probe_after_off", "switch_probe_abort",
+                              "online_recent"})
 
     #: fields added after agents were cached: part of the key only when set, so that the keys of
     #: every configuration without them (and their cached agents) stay what they were
@@ -319,6 +322,13 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "gamma": 0.95,                # as mimo
             "train_steps": 250_000,       # budget
             "noise_sigma_final": 0.02,    # σ annealed linearly 0.2 → 0.02
+        },
+        "plant_change": {                 # the online run's learning switch (setting "P", chosen on four
+                                          #   plant changes that are not the evaluation scenario):
+            "switch_persist_on": 1.0,     # a persistent offset > 1ε over 100 noise-free steps turns learning on
+            "switch_min_on_steps": 100,   # ≥ 100 learning steps after each turn-on
+            "switch_probe_every": 300,    # a noise-free probe of the policy every 300 learning steps
+            "online_recent": 1000,        # online minibatches from the last 1000 transitions
         },
     },
     "quick": {},

@@ -185,7 +185,8 @@ class DDPGController(Controller):
                                          statistic=cfg.switch_statistic, persist_on=cfg.switch_persist_on,
                                          persist_window=cfg.switch_persist_window,
                                          min_on_steps=cfg.switch_min_on_steps,
-                                         probe_every=cfg.switch_probe_every, probe_abort=cfg.switch_probe_abort)
+                                         probe_every=cfg.switch_probe_every, probe_abort=cfg.switch_probe_abort,
+                                         probe_after_off=cfg.switch_probe_after_off)
             self.agent.noise.reset()
             sigma = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
             self.agent.noise.sigma = sigma
