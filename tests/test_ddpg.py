@@ -458,6 +458,44 @@ def test_noise_and_learning_follow_the_switch():
     assert not np.array_equal(ctrl.act(m), ctrl.act(m))
 
 
+def test_online_minibatches_since_relearning_began():
+    """``online_recent_since_relearn``: once learning turns back on after a switch-off, the online
+    minibatches come from the transitions stored since then (at least the last N, capped by
+    ``online_recent``); a failed probe's resume does not restart the window."""
+    with pytest.raises(ValueError, match="online_recent_since_relearn"):
+        DDPGConfig(online_recent_since_relearn=0)
+    case = _short_plant_change()
+    ctrl = make_controller("ddpg", case, profile="quick", seed=0, online_warmup_steps=0, batch_size=8,
+                           switch_min_steps=1, switch_window=5, online_recent=300,
+                           online_recent_since_relearn=8)
+    ctrl.prepare()
+    ctrl.reset()
+    assert ctrl._recent() == 300                          # no re-learning yet: online_recent
+    sp = np.array([2.0])
+    for t in range(30):                                   # on the setpoint: the switch turns learning off
+        m = Measurement(t, sp.copy(), sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
+    assert not ctrl.switch.learning and ctrl._stored_at_relearn is None
+    stored_before = ctrl._online_stored
+    t = 30
+    while not ctrl.switch.learning:                       # a large error: learning back on
+        m = Measurement(t, sp + 1.0, sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        ctrl.observe(Measurement(t + 1, sp + 1.0, sp, np.zeros(0), np.array([1.0])), np.array([1.0]))
+        t += 1
+    assert ctrl._stored_at_relearn == stored_before and ctrl._recent() == 8     # nothing new yet: the last 8
+    ctrl._online_stored += 20
+    assert ctrl._recent() == 20
+    ctrl._online_stored += 1000
+    assert ctrl._recent() == 300                          # capped by online_recent
+    plain = make_controller("ddpg", case, profile="quick", seed=0, online_recent=300)
+    plain.prepare()
+    plain.reset()
+    plain._stored_at_relearn = 0
+    assert plain._recent() == 300                         # option off: online_recent as before
+
+
 # --- configuration ---------------------------------------------------------------------------
 
 def test_paper_profile_is_table1():
@@ -534,6 +572,19 @@ def test_controller_uses_the_config_it_is_given():
     assert make_controller("ddpg", "mimo", profile="standard", seed=0).config == DDPGConfig.for_case(
         "mimo", "standard", seed=0)
     assert DDPGController(plants.make_case("siso")).config == DDPGConfig()
+
+
+def test_for_case_applies_the_variant_values_of_a_case_profile():
+    # standard plant_change: the learning switch "P" for both variants; the pretrained one also
+    # re-learns from the transitions stored since re-learning began; explicit keywords still win
+    online = DDPGConfig.for_case("plant_change", "standard")
+    pre = DDPGConfig.for_case("plant_change", "standard", variant="pretrained")
+    assert online.switch_probe_every == pre.switch_probe_every == 300
+    assert online.online_recent_since_relearn is None and pre.online_recent_since_relearn == 32
+    assert DDPGConfig.for_case("plant_change", "standard", variant="pretrained",
+                               online_recent_since_relearn=None).online_recent_since_relearn is None
+    assert DDPGConfig.for_case("plant_change", "paper", variant="pretrained") == DDPGConfig(variant="pretrained")
+    assert changes_from_table1(pre)["online_recent_since_relearn"] == (None, 32)
 
 
 def test_changes_from_table1_are_those_of_the_config_used():

@@ -225,6 +225,11 @@ class LearningSwitch:
         self._probing = False         # in the first persist_window steps of a probe
 
     @property
+    def probing(self) -> bool:
+        """Learning is off for a probe's test window (its first ``persist_window`` steps)."""
+        return self._probing
+
+    @property
     def mean_abs(self) -> float:
         """Running mean of ``max_i |e_i|/ε_i``."""
         return self._sum_abs / len(self._abs) if self._abs else float("inf")

@@ -133,6 +133,9 @@ class DDPGConfig:
     online_fresh_replay: bool = False  # "pretrained": start the online run with an empty replay memory (ours)
     online_recent: int | None = None  # ours: online minibatches from the last N stored transitions only
                                       #   (None: the whole replay memory, Alg. 1)
+    online_recent_since_relearn: int | None = None  # ours: once learning turns back on after a switch-off
+                                      #   (not a failed probe), minibatches only from the transitions stored
+                                      #   since, or from the last N if fewer (capped by online_recent; None: off)
 
     # --- bookkeeping -------------------------------------------------------------------------
     checkpoint: str | None = None     # load this checkpoint instead of training (prepare())
@@ -174,10 +177,14 @@ class DDPGConfig:
     def for_case(cls, case: Any, profile: str = "paper", **overrides: Any) -> "DDPGConfig":
         """A new configuration for ``case`` (a ``plants.Case`` or a case name): the profile's
         defaults, then its per-case values (``CASE_PROFILES[profile][case name]``; none for a case
-        not listed), then ``overrides``, which always win.  Pure: reads only its arguments and the
-        profile tables."""
+        not listed) with those of the configuration's variant on top (that entry's ``"variants"``),
+        then ``overrides``, which always win.  Pure: reads only its arguments and the profile
+        tables."""
         name = case if isinstance(case, str) else case.name
-        return cls(profile, **{**CASE_PROFILES.get(profile, {}).get(name, {}), **overrides})
+        values = dict(CASE_PROFILES.get(profile, {}).get(name, {}))
+        per_variant = values.pop("variants", {})
+        variant = overrides.get("variant", values.get("variant", cls.variant))
+        return cls(profile, **{**values, **per_variant.get(variant, {}), **overrides})
 
 
     def _validate(self) -> None:
@@ -243,6 +250,8 @@ class DDPGConfig:
             raise ValueError(f"switch_probe_abort must be ≥ 1 or None, got {self.switch_probe_abort!r}")
         if self.online_recent is not None and self.online_recent < 1:
             raise ValueError(f"online_recent must be ≥ 1 or None, got {self.online_recent!r}")
+        if self.online_recent_since_relearn is not None and self.online_recent_since_relearn < 1:
+            raise ValueError(f"online_recent_since_relearn must be ≥ 1 or None, got {self.online_recent_since_relearn!r}")
         for k in ("randomize_gain", "randomize_time"):
             if not 0.0 <= getattr(self, k) < 0.5:
                 raise ValueError(f"{k} must lie in [0, 0.5), got {getattr(self, k)!r}")
@@ -259,7 +268,7 @@ class DDPGConfig:
                               "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps",
                               "switch_persist_on", "switch_persist_window", "switch_min_on_steps",
                               "switch_probe_every", "switch_probe_after_off", "switch_probe_abort",
-                              "online_recent"})
+                              "online_recent", "online_recent_since_relearn"})
 
     #: fields added after agents were cached: part of the key only when set, so that the keys of
     #: every configuration without them (and their cached agents) stay what they were
@@ -329,6 +338,9 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "switch_min_on_steps": 100,   # ≥ 100 learning steps after each turn-on
             "switch_probe_every": 300,    # a noise-free probe of the policy every 300 learning steps
             "online_recent": 1000,        # online minibatches from the last 1000 transitions
+            "variants": {"pretrained": {  # pretrained on siso (its replay holds only the first ≈ 250 s online):
+                "online_recent_since_relearn": 32,   # re-learning from the transitions stored since it began
+            }},
         },
     },
     "quick": {},

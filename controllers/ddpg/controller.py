@@ -198,6 +198,7 @@ class DDPGController(Controller):
                     self.agent.replay.clear()
             self._online_updates = 0
             self._online_stored = 0
+            self._stored_at_relearn: int | None = None   # transitions stored when re-learning began
             self._learn_s = 0.0
 
     def act(self, m: Measurement) -> np.ndarray:
@@ -234,12 +235,24 @@ class DDPGController(Controller):
         elif learning:                                                  # §8.6: store and learn only while on
             if agent.store(s, sc.to_norm(u_applied), r, s2):
                 self._online_stored += 1
-            n = agent.learn(cfg.online_updates_per_step, recent=cfg.online_recent)
+            n = agent.learn(cfg.online_updates_per_step, recent=self._recent())
             self._online_updates += n
             if n:
                 self.policy = agent.refresh_policy(self.policy)
-        self.switch.update(m_next.y, y_sp)
+        was_probing = self.switch.probing
+        if self.switch.update(m_next.y, y_sp) and not learning and not was_probing:
+            self._stored_at_relearn = self._online_stored   # back on after a switch-off: re-learning starts
         self._learn_s += time.perf_counter() - t0
+
+    def _recent(self) -> int | None:
+        """How many of the most recently stored transitions the online minibatches come from:
+        ``online_recent`` (None: all), and with ``online_recent_since_relearn`` = N once learning has
+        turned back on after a switch-off, only those stored since then (the last N if fewer)."""
+        cfg = self.config
+        if cfg.online_recent_since_relearn is None or self._stored_at_relearn is None:
+            return cfg.online_recent
+        since = max(cfg.online_recent_since_relearn, self._online_stored - self._stored_at_relearn)
+        return since if cfg.online_recent is None else min(cfg.online_recent, since)
 
     def stats(self) -> dict[str, float]:
         if not self.online or not hasattr(self, "switch"):

@@ -3,7 +3,7 @@ default tuning on this CPU) against 512-bit ones (``kernels._wide_vectors``, the
 AVX-512 CPU): ``benchmark_precisions`` in alternating subprocesses, each with its own numba cache,
 plus a bit-for-bit check of the final weights (paper/decisions.md "Kernel vector width").
 
-    .venv/bin/python paper/experiments/ddpg_vector_width.py [ROUNDS] [SECONDS]
+    .venv/bin/python paper/experiments/ddpg_vector_width.py [ROUNDS] [SECONDS] [pair]
 """
 import json
 import os
@@ -44,16 +44,32 @@ def run(width: str, seconds: float, cache: str) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def run_pair(width: str, seconds: float, cache: str) -> list[dict]:
+    """Two children at once (both cores busy, as in ``make bench``'s two workers)."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CPU_FEATURES"}
+    env["NUMBA_CACHE_DIR"] = cache
+    if width == "256":
+        env["NUMBA_CPU_FEATURES"] = ll.get_host_cpu_features().flatten()
+    procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(seconds)], cwd=ROOT, env=env,
+                              stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    return [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+
+
 def main() -> None:
+    """``ROUNDS SECONDS [pair]``: with ``pair`` two children run at once per measurement."""
     rounds = int(sys.argv[1]) if len(sys.argv) > 1 else 3
     seconds = float(sys.argv[2]) if len(sys.argv) > 2 else 6.0
+    pair = len(sys.argv) > 3 and sys.argv[3] == "pair"
     res: dict[str, list[dict]] = {"256": [], "512": []}
     with tempfile.TemporaryDirectory() as tmp:
         for w in ("256", "512"):                  # compile both once (not timed)
             run(w, 0.5, f"{tmp}/{w}")
         for r in range(rounds):
             for w in (("256", "512") if r % 2 == 0 else ("512", "256")):
-                res[w].append(run(w, seconds, f"{tmp}/{w}"))
+                if pair:
+                    res[w].extend(run_pair(w, seconds, f"{tmp}/{w}"))
+                else:
+                    res[w].append(run(w, seconds, f"{tmp}/{w}"))
     keys = [k for k in res["256"][0] if k.startswith("updates_per_s")]
     print(f"{'metric':28s} {'256-bit':>10s} {'512-bit':>10s} {'ratio':>7s}")
     for k in keys:
