@@ -96,14 +96,16 @@ def test_nmpc_default_solver_matches_ipopt(case_name: str) -> None:
     assert ts.stats["fallback_solves"] == 0
 
 
-def test_nmpc_fallback_solver_is_counted(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("how", ["raises", "no outputs"])
+def test_nmpc_fallback_solver_is_counted(how: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """A failing primary solve goes to IPOPT from the same warm start and is counted; without a
-    fallback solver the same step is a counted solve failure."""
+    fallback solver the same step is a counted solve failure.  Failing: raising (CasADi on NaN),
+    or returning no outputs (a Ctrl-C inside a CasADi solve; CI found the AttributeError it gave)."""
     case = plants.make_case("siso")
     n_failed = case.n_steps // 7
 
     def run_failing_every_7th(**config):
-        """A closed loop whose primary solver raises on every 7th call (as CasADi does on NaN)."""
+        """A closed loop whose primary solver fails on every 7th call."""
         ctl = make_controller("nmpc", case, **config)
         ctl.prepare()
         primary, calls = ctl._solver, {"n": 0}
@@ -111,7 +113,9 @@ def test_nmpc_fallback_solver_is_counted(monkeypatch: pytest.MonkeyPatch) -> Non
         def failing(*args, **kw):
             calls["n"] += 1
             if calls["n"] % 7 == 0:
-                raise RuntimeError("simulated solver failure")
+                if how == "raises":
+                    raise RuntimeError("simulated solver failure")
+                return {k: None for k in primary(*args, **kw)}
             return primary(*args, **kw)
         failing.stats = primary.stats
         ctl._solver = failing

@@ -205,8 +205,8 @@ class NonlinearMPC(MPCController):
             ok = bool(st.get("success")) or st.get("return_status") in _IPOPT_OK
         except Exception:   # CasADi raises on evaluation errors (NaN in f, …): a failed solve, not a crash
             return None
-        if not ok:
-            return None
+        if not ok or any(res.get(k) is None for k in ("x", "lam_x", "lam_g")):
+            return None     # (a Ctrl-C inside a CasADi solve returns no outputs: the runner then stops)
         sol = res["x"].full().ravel()
         if not np.all(np.isfinite(sol)):
             return None
