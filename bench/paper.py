@@ -181,9 +181,9 @@ def _drl_section(df: pd.DataFrame, recs: list[dict[str, Any]]) -> list[str]:
         if v.size == 0:
             return "—"
         s = summarise(v)
-        n, n_finite = int(s["n"]), int(s["n_finite"])
+        n_finite = int(s["n_finite"])
         if metric == "t_recover":
-            return f"{fmt(s['mean'], 0)} ({n_finite}/{n})" if n_finite else f"never (0/{n})"
+            return _got_there(v)
         ci = "" if n_finite < 2 or s["ci_low"] == s["ci_high"] else \
             f" [{fmt(s['ci_low'], decimals)}, {fmt(s['ci_high'], decimals)}]"
         return f"{fmt(s['mean'], decimals)}{ci}"
@@ -224,45 +224,52 @@ def _drl_section(df: pd.DataFrame, recs: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _got_there(values: Any) -> str:
+    """``"<mean of the finite values> (<finite>/<all>)"``, or ``"never (0/<all>)"`` — how many seeds
+    reached a time metric (t_learn, t_recover) and how fast, on average, those that did."""
+    v = np.asarray(values, dtype=float)
+    fin = v[np.isfinite(v)]
+    return f"{fmt(float(fin.mean()), 0)} ({fin.size}/{v.size})" if fin.size else f"never (0/{v.size})"
+
+
 def _change_section(run_dir: Path, everything: pd.DataFrame, out: Path, change_run: Path | None) -> list[str]:
     """Per case with plant changes: t_learn and t_recover of every seed of the paper's online
     agent and its pretrained variant (from ``change_run``, a run of those cells with more seeds, or
     the main run), the paper's claim beside, the per-seed figure, and from the main run's stress
-    suite the other plant changes (the ``change-*`` scenarios): recovered seeds and mean t_recover."""
-    from .stats import summarise
+    suite the other plant changes (the ``change-*`` scenarios): recovered seeds and mean t_recover.
+    A seed without a cell of an agent is "n/a" and left out of that agent's count."""
     src = change_run if change_run is not None else run_dir
     sdf = with_scenario(pd.read_csv(src / "metrics.csv")) if change_run is not None else everything
     sdf = sdf[sdf.scenario == "nominal"]
-    agents = [a for a in (PAPER_AGENT, PAPER_AGENT_PRETRAINED) if a in set(sdf.controller)]
     lines: list[str] = []
     for case in _paper_cases():
-        if not case.events or not agents or case.name not in set(sdf.case):
-            continue
         sub = sdf[sdf.case == case.name]
+        agents = [a for a in (PAPER_AGENT, PAPER_AGENT_PRETRAINED) if a in set(sub.controller)]
+        if not case.events or not agents:
+            continue
         seeds = sorted(int(x) for x in sub[sub.controller.isin(agents)].seed.unique())
 
-        def one(ctrl: str, seed: int, metric: str) -> float:
+        def one(ctrl: str, seed: int, metric: str) -> float | None:
             v = sub[(sub.controller == ctrl) & (sub.seed == seed) & (sub.metric == metric)].value.to_numpy(dtype=float)
-            return float(v[0]) if v.size else float("nan")
+            return float(v[0]) if v.size else None
 
-        def t(v: float) -> str:
-            return "—" if math.isnan(v) else fmt(v, 0)
+        def t(v: float | None) -> str:
+            return "n/a" if v is None else "—" if math.isnan(v) else fmt(v, 0)
 
         head = " | ".join(f"`{a}` t_learn [s] | `{a}` t_recover [s]" for a in agents)
         rows = [f"| seed | {head} |", "|---|" + "---|" * (2 * len(agents))]
         for seed in seeds:
             rows.append(f"| {seed} | " + " | ".join(f"{t(one(a, seed, 't_learn'))} | {t(one(a, seed, 't_recover'))}"
                                                     for a in agents) + " |")
-        summary = []
-        for a in agents:
-            for metric in ("t_learn", "t_recover"):
-                s_ = summarise(np.asarray([one(a, seed, metric) for seed in seeds], dtype=float))
-                summary.append(f"{fmt(s_['mean'], 0) if s_['n_finite'] else 'never'} ({int(s_['n_finite'])}/{int(s_['n'])})")
+        summary = [_got_there([v for v in (one(a, seed, metric) for seed in seeds) if v is not None])
+                   for a in agents for metric in ("t_learn", "t_recover")]
         rows.append("| mean of the seeds that got there (count) | " + " | ".join(summary) + " |")
         title, claim = case.paper
+        who = {PAPER_AGENT: f"`{PAPER_AGENT}` learns online from scratch",
+               PAPER_AGENT_PRETRAINED: f"`{PAPER_AGENT_PRETRAINED}` is trained on `{case.pretrain_case}` first, "
+                                       "then learns online"}
         lines += [f"## {title}: every seed", "",
-                  f"From `{src}` ({len(seeds)} seeds). `{PAPER_AGENT}` learns online from scratch; "
-                  f"`{PAPER_AGENT_PRETRAINED}` is trained on `{case.pretrain_case}` first, then learns online. "
+                  f"From `{src}` ({len(seeds)} seeds). " + "; ".join(who[a] for a in agents) + ". "
                   "t_learn: first time the output stays within ε for the hold steps; t_recover: the same, "
                   "counted from the change; — : never. The paper: " + claim, "", *rows, ""]
         fig = src / "figures" / f"{case.name}_seeds.png"
@@ -274,12 +281,8 @@ def _change_section(run_dir: Path, everything: pd.DataFrame, out: Path, change_r
             rows = [f"| scenario of the stress suite | " + " | ".join(f"`{a}` t_recover [s] (recovered)" for a in agents) + " |",
                     "|---|" + "---|" * len(agents)]
             for scen in sorted(ch.scenario.unique()):
-                cells = []
-                for a in agents:
-                    s_ = summarise(ch[(ch.scenario == scen) & (ch.controller == a)].value.to_numpy(dtype=float))
-                    cells.append(f"{fmt(s_['mean'], 0) if s_['n_finite'] else 'never'} "
-                                 f"({int(s_['n_finite'])}/{int(s_['n'])})")
-                rows.append(f"| {scen} | " + " | ".join(cells) + " |")
+                rows.append(f"| {scen} | " + " | ".join(
+                    _got_there(ch[(ch.scenario == scen) & (ch.controller == a)].value) for a in agents) + " |")
             lines += [f"Other plant changes at the same time (the stress suite's `change-*` scenarios of `{run_dir}`; "
                       "the learning switch was chosen on other changes and setpoints, `paper/decisions.md` "
                       "\"Case 4\"):", "", *rows, ""]

@@ -191,6 +191,12 @@ def test_paper_report_change_section_gives_every_seed_and_the_other_changes(tmp_
     assert "| mean of the seeds that got there (count) | 2000 (1/2) | 1400 (1/2) | 250 (2/2) | 1100 (2/2) |" in text
     assert "| change-gain-0.5 | never (0/2) | 900 (2/2) |" in text
     assert _change_section(tmp_path, df[df.controller == "pid"], tmp_path, None) == []
+    # a seed without a cell of one agent is n/a and left out of its count; an absent agent is not named
+    part = df[~((df.controller == "ddpg_pretrained") & (df.seed == 1))]
+    text = "\n".join(_change_section(tmp_path, part, tmp_path, None))
+    assert "| 1 | — | — | n/a | n/a |" in text and "| 250 (1/1) | 700 (1/1) |" in text
+    text = "\n".join(_change_section(tmp_path, df[df.controller == "ddpg"], tmp_path, None))
+    assert "ddpg_pretrained" not in text and "| seed | `ddpg` t_learn [s] | `ddpg` t_recover [s] |" in text
 
 
 def test_paper_report_drl_section_is_computed_from_the_rows():

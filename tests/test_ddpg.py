@@ -154,17 +154,21 @@ def test_training_is_identical_with_256_and_512_bit_vectors(tmp_path):
     import subprocess
     import sys
     import llvmlite.binding as ll
+    if not ll.get_host_cpu_features().get("avx512f", False):
+        pytest.skip("no AVX-512: the kernels are compiled with the default width only")
     narrow = ll.get_host_cpu_features().flatten()
     out = []
+    script = _COLD_WARM + "import os\nprint(os.environ.get('NUMBA_CPU_FEATURES', '').endswith('-prefer-256-bit'))\n"
     for features in (None, narrow):
-        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CPU_FEATURES"}
+        env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME")}
         env["NUMBA_CACHE_DIR"] = str(tmp_path / f"numba{len(out)}")
         if features is not None:
             env["NUMBA_CPU_FEATURES"] = features
-        r = subprocess.run([sys.executable, "-c", _COLD_WARM], env=env, capture_output=True, text=True, timeout=300)
+        r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr[-2000:]
-        out.append(r.stdout.split()[-1])
-    assert out[0] == out[1]
+        out.append(r.stdout.split()[-2:])
+    assert out[0][1] == "True" and out[1][1] == "False"   # wide by default, narrow when the user says so
+    assert out[0][0] == out[1][0]
 
 
 def test_fast_update_equals_reference_float32():
@@ -489,6 +493,25 @@ def test_online_minibatches_since_relearning_began():
     assert ctrl._recent() == 20
     ctrl._online_stored += 1000
     assert ctrl._recent() == 300                          # capped by online_recent
+    # a probe that fails (the persistent rule resumes learning) does not restart the window
+    probing = make_controller("ddpg", case, profile="quick", seed=0, online_warmup_steps=0, batch_size=8,
+                              switch_min_steps=1, switch_window=5, switch_persist_on=1.0, switch_persist_window=10,
+                              switch_probe_every=20, online_recent_since_relearn=8)
+    probing.prepare()
+    probing.reset()
+    probing._stored_at_relearn = 7                          # as if a re-learning had begun
+    t = 0
+    while not (probing.switch.reasons and probing.switch.reasons[-1] == "probe"):
+        m = Measurement(t, sp + 0.5, sp, np.zeros(0), np.array([1.0]))    # 5ε: learning, no switch-off
+        probing.act(m)
+        probing.observe(m._replace(t=t + 1), np.array([1.0]))
+        t += 1
+    while not probing.switch.learning:                      # the probe sees 5ε: fails, learning resumes
+        m = Measurement(t, sp + 0.5, sp, np.zeros(0), np.array([1.0]))
+        probing.act(m)
+        probing.observe(m._replace(t=t + 1), np.array([1.0]))
+        t += 1
+    assert probing.switch.reasons[-1] in ("persistent", "large") and probing._stored_at_relearn == 7
     plain = make_controller("ddpg", case, profile="quick", seed=0, online_recent=300)
     plain.prepare()
     plain.reset()
@@ -561,6 +584,14 @@ def test_for_case_is_profile_then_case_values_then_overrides():
     tables = copy.deepcopy((PROFILES, CASE_PROFILES))
     a, b = DDPGConfig.for_case("hvac", "standard", seed=2), DDPGConfig.for_case("hvac", "standard", seed=2)
     assert a == b and a is not b and (PROFILES, CASE_PROFILES) == tables
+    a, b = (DDPGConfig.for_case("plant_change", "standard", variant="pretrained") for _ in range(2))
+    assert a == b and a.online_recent_since_relearn == 32 and (PROFILES, CASE_PROFILES) == tables
+
+
+def test_for_case_refuses_an_unknown_variant_in_a_case_profile(monkeypatch):
+    monkeypatch.setitem(CASE_PROFILES["standard"], "toy", {"variants": {"pretrain": {"gamma": 0.9}}})
+    with pytest.raises(ValueError, match=r"unknown variant\(s\) \['pretrain'\]"):
+        DDPGConfig.for_case("toy", "standard")
 
 
 def test_controller_uses_the_config_it_is_given():

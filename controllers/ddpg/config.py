@@ -19,12 +19,15 @@ from typing import Any
 
 from ..base import check_field_types
 
-__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "BOOKKEEPING", "PRECISIONS", "changes_from_table1"]
+__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "BOOKKEEPING", "PRECISIONS", "VARIANTS", "changes_from_table1"]
 
 #: the matrix-product precisions of the update: "fp32"; "bf16" = the nine products in bfloat16
 #: (operands rounded to bf16, the CPU's bf16 matrix units, products rounded to bf16), everything
 #: else — master weights, gradients, Adam moments, targets, batch norm — in float32
 PRECISIONS = ("fp32", "bf16")
+#: the variants of a case with plant changes: "online" learns from scratch in the run, "pretrained"
+#: trains on the case's pretrain case first (``DDPGController``)
+VARIANTS = ("online", "pretrained")
 
 
 @dataclass(init=False)
@@ -183,7 +186,11 @@ class DDPGConfig:
         name = case if isinstance(case, str) else case.name
         values = dict(CASE_PROFILES.get(profile, {}).get(name, {}))
         per_variant = values.pop("variants", {})
-        variant = overrides.get("variant", values.get("variant", cls.variant))
+        unknown = set(per_variant) - set(VARIANTS)
+        if unknown:
+            raise ValueError(f"CASE_PROFILES[{profile!r}][{name!r}]['variants']: unknown variant(s) {sorted(unknown)}; "
+                             f"allowed: {list(VARIANTS)}")
+        variant = overrides.get("variant", values.get("variant", PROFILES.get(profile, {}).get("variant", cls.variant)))
         return cls(profile, **{**values, **per_variant.get(variant, {}), **overrides})
 
 
@@ -203,8 +210,8 @@ class DDPGConfig:
             v = getattr(self, k)
             if v is not None and v < 1:
                 raise ValueError(f"{k} must be ≥ 1 or None, got {v!r}")
-        if self.variant not in ("online", "pretrained"):
-            raise ValueError(f"variant={self.variant!r} is unknown; allowed: ['online', 'pretrained']")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant={self.variant!r} is unknown; allowed: {list(VARIANTS)}")
         if self.action_basis not in ("box", "svd"):
             raise ValueError(f"action_basis={self.action_basis!r} is unknown; allowed: ['box', 'svd']")
         if self.reward is not None and self.reward not in ("linear", "polar"):

@@ -29,7 +29,7 @@ the loops are written so that the long ones vectorise anyway (the reduced index 
 AVX-512 the kernels are compiled with ``-prefer-256-bit`` (``_wide_vectors``), i.e. with zmm
 registers.  Without re-association the vector width cannot change a rounding, so the results are
 bit-identical either way (``tests/test_ddpg.py`` checks a training run against its cached result);
-it is a speed setting only.  An explicit ``NUMBA_CPU_FEATURES`` wins.
+it is a speed setting only.  An explicit ``NUMBA_CPU_FEATURES`` or ``NUMBA_CPU_NAME`` wins.
 """
 from __future__ import annotations
 
@@ -41,8 +41,8 @@ import numpy as np
 def _wide_vectors() -> None:
     """Ask numba for 512-bit vectors on an x86 CPU with AVX-512 (see the module docstring); must
     run before numba compiles or loads anything in this process (numba reads the variable then)."""
-    if "NUMBA_CPU_FEATURES" in os.environ:
-        return
+    if "NUMBA_CPU_FEATURES" in os.environ or "NUMBA_CPU_NAME" in os.environ:
+        return      # the user chose (e.g. NUMBA_CPU_NAME=generic for a portable cache)
     try:
         import llvmlite.binding as ll
         features = ll.get_host_cpu_features()
