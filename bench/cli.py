@@ -86,7 +86,7 @@ def _parser() -> argparse.ArgumentParser:
     pp.add_argument("--paper-run", default=None,
                     help="also report a run of profile 'paper' (DDPG with Table 1 exactly), e.g. results/paper_ddpg")
     pp.add_argument("--change-run", default=None,
-                    help="a run of the plant-change cells with more seeds for their section, e.g. results/change_seeds")
+                    help="a run of the plant-change cells with more seeds for their section, e.g. results/plant_change_seeds")
     return p
 
 

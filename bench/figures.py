@@ -40,11 +40,20 @@ def _save(fig: Any, out: Path) -> Path:
     return out
 
 
+def _trajectory_files(run_dir: Path, case: str) -> dict[str, dict[int, Path]]:
+    """The nominal trajectory files of ``case`` in the run: ``{controller: {seed: path}}``,
+    controllers in registry order, seeds ascending."""
+    found: dict[str, dict[int, Path]] = {}
+    for p in (run_dir / "trajectories").glob(f"{case}__*__seed*.npz"):
+        ctrl, seed = p.stem[len(case) + 2:].rsplit("__seed", 1)
+        found.setdefault(ctrl, {})[int(seed)] = p
+    return {ctrl: dict(sorted(found[ctrl].items())) for ctrl in ordered(found, controller_names())}
+
+
 def _load_trajs(run_dir: Path, case: str, seed: int = 0) -> dict[str, Trajectory]:
     """The trajectories of ``case`` and ``seed`` in the run, by controller, in registry order."""
-    found = {p.name[len(case) + 2:-len(f"__seed{seed}.npz")]: p
-             for p in (run_dir / "trajectories").glob(f"{case}__*__seed{seed}.npz")}
-    return {ctrl: Trajectory.load(str(found[ctrl])) for ctrl in ordered(found, controller_names())}
+    return {ctrl: Trajectory.load(str(by_seed[seed])) for ctrl, by_seed in _trajectory_files(run_dir, case).items()
+            if seed in by_seed}
 
 
 def _labels(case: str) -> tuple[list[str], list[str], str]:
@@ -155,18 +164,15 @@ def seeds_figure(run_dir: Path, case: str, out: Path) -> Path | None:
     run, one line per seed, one panel per controller; dash-dotted: the changes; dots: t_learn and
     t_recover of each seed (metrics of the run)."""
     from .metrics import plant_change_metrics
-    files: dict[str, list[Path]] = {}
-    for p in sorted((run_dir / "trajectories").glob(f"{case}__*__seed*.npz")):
-        ctrl = p.name[len(case) + 2:p.name.rindex("__seed")]
-        if not is_deterministic(ctrl):
-            files.setdefault(ctrl, []).append(p)
+    files = {ctrl: list(by_seed.values()) for ctrl, by_seed in _trajectory_files(run_dir, case).items()
+             if not is_deterministic(ctrl)}
     if not files:
         return None
-    ctrls = ordered(files, controller_names())
+    ctrls = list(files)
     fig, axes = plt.subplots(len(ctrls), 1, figsize=(9, 2.6 * len(ctrls) + 0.6), sharex=True, squeeze=False)
     cmap = plt.get_cmap("viridis")
     for ax, ctrl in zip(axes[:, 0], ctrls):
-        paths = sorted(files[ctrl], key=lambda q: int(q.stem.rsplit("seed", 1)[1]))
+        paths = files[ctrl]
         for k, path in enumerate(paths):
             tr = Trajectory.load(str(path))
             e = np.max(np.abs(tr.y - tr.y_sp) / tr.eps, axis=1)
