@@ -2,14 +2,22 @@
 
 Tolerances are per metric and per kind of controller: tight for the controllers whose class
 declares ``deterministic = True`` (the same code gives the same numbers up to floating-point noise
-across machines), looser for learners (training is seeded, but the floating-point order of BLAS
-kernels may differ across machines), none for wall times (shared, noisy machines).  A baseline
+across machines), looser for learners, none for wall times (shared, noisy machines).  A baseline
 row naming a controller that is not registered is an error, not a loose tolerance.
+
+One baseline per CPU model (``results/baseline/<cpu>/metrics.csv``, ``<cpu>`` as LLVM names the
+host, e.g. ``sapphirerapids``, ``znver5``): MKL, OpenBLAS, numpy and libm pick their kernels by CPU,
+so every number differs in its last bits from one CPU model to the next, and a learning run
+amplifies that — over a few thousand updates a DDPG run on a plant change recovers on one CPU and
+not on the other, beyond any tolerance.  On a CPU with a baseline of its own every metric is
+checked; on another one the deterministic controllers are checked against a committed baseline
+and the learners' differences are listed, not counted (``select_baseline``).
 """
 from __future__ import annotations
 
 import fnmatch
 import math
+import platform
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,10 +25,45 @@ import pandas as pd
 
 from .profiles import controller_entry
 
-__all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "DEFAULT_BASELINE", "with_scenario"]
+__all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "BASELINE_DIR", "host_cpu", "baseline_path",
+           "select_baseline", "is_learner_failure", "with_scenario"]
 
-#: the committed baseline (relative to the project, not to the working directory)
-DEFAULT_BASELINE = Path(__file__).resolve().parents[1] / "results" / "baseline" / "metrics.csv"
+#: the committed baselines, one folder per CPU model (relative to the project, not to the working directory)
+BASELINE_DIR = Path(__file__).resolve().parents[1] / "results" / "baseline"
+
+
+def host_cpu() -> str:
+    """This machine's CPU model as LLVM (and numba) names it, e.g. ``"sapphirerapids"``; the
+    machine architecture where llvmlite cannot tell."""
+    try:
+        import llvmlite.binding as ll
+        name = ll.get_host_cpu_name()
+    except (ImportError, RuntimeError):
+        name = ""
+    return name or platform.machine() or "unknown"
+
+
+def baseline_path(cpu: str, root: Path | None = None) -> Path:
+    """Where the baseline recorded on CPU model ``cpu`` lives (under ``root``, default ``BASELINE_DIR``)."""
+    return (BASELINE_DIR if root is None else root) / cpu / "metrics.csv"
+
+
+def select_baseline(cpu: str | None = None, root: Path | None = None) -> tuple[Path | None, bool]:
+    """``(baseline, same_cpu)``: this CPU's committed baseline and True; else the first committed
+    one (by CPU name) and False — its learner metrics are not comparable here; ``(None, False)``
+    when none is committed."""
+    cpu = cpu or host_cpu()
+    root = BASELINE_DIR if root is None else root
+    own = baseline_path(cpu, root)
+    if own.is_file():
+        return own, True
+    others = sorted(root.glob("*/metrics.csv"))
+    return (others[0], False) if others else (None, False)
+
+
+def is_learner_failure(f: "Failure") -> bool:
+    """A failure of a controller that learns (not ``deterministic``); a missing cell never is one."""
+    return f.metric != "*" and not controller_entry(f.controller).deterministic
 
 
 @dataclass(frozen=True)

@@ -70,10 +70,12 @@ def _parser() -> argparse.ArgumentParser:
                        description="Compare a run folder's metrics.csv with a baseline; exit 1 naming every "
                                    "metric outside its tolerance. Without RUN_DIR, runs the quick profile first.")
     c.add_argument("run_dir", nargs="?", default=None, help="run folder (default: run the quick profile now)")
-    c.add_argument("--baseline", default=None, help="baseline metrics.csv (default results/baseline/metrics.csv)")
+    c.add_argument("--baseline", default=None,
+                   help="baseline metrics.csv (default results/baseline/<this CPU>/metrics.csv; on a CPU without "
+                        "one, another CPU's, whose learner metrics are listed, not counted)")
     c.add_argument("--jobs", type=int, default=None)
     c.add_argument("--write-baseline", action="store_true",
-                   help="run the check's selection and write it as the baseline (--baseline or the committed one)")
+                   help="run the check's selection and write it as the baseline (--baseline or this CPU's)")
 
     sc = sub.add_parser("scenarios", help="list the stress scenarios (name and what it changes)",
                         description="Every scenario of the stress suite's documented grid, one line each.")
@@ -235,10 +237,19 @@ def cmd_check(a: argparse.Namespace) -> int:
     import shutil
 
     import pandas as pd
-    from .check import DEFAULT_BASELINE, compare
+    from .check import baseline_path, compare, host_cpu, is_learner_failure, select_baseline
     if a.jobs is not None and a.jobs < 1:
         raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
-    baseline = Path(a.baseline) if a.baseline else DEFAULT_BASELINE
+    cpu = host_cpu()
+    if a.baseline:
+        baseline, same_cpu = Path(a.baseline), True
+    elif a.write_baseline:
+        baseline, same_cpu = baseline_path(cpu), True
+    else:
+        baseline, same_cpu = select_baseline(cpu)
+        if baseline is None:
+            raise UsageError(f"no baseline committed under {baseline_path(cpu).parent.parent}; "
+                             "write one with: python -m bench check --write-baseline")
     if a.write_baseline:
         import shutil
         if a.run_dir is not None:
@@ -281,6 +292,15 @@ def cmd_check(a: argparse.Namespace) -> int:
             raise UsageError(f"cannot check {run_dir}: {exc}") from None
         n = len(base)
         shown = "a quick-profile run" if scratch is not None else str(run_dir)
+        if not same_cpu:
+            listed = [f for f in failures if is_learner_failure(f)]
+            failures = [f for f in failures if not is_learner_failure(f)]
+            print(f"check: no baseline for this CPU ({cpu}); {baseline} was recorded on "
+                  f"{baseline.parent.name}: deterministic controllers checked, learner metrics listed, not "
+                  f"counted ({len(listed)} outside tolerance); record this CPU's with "
+                  "python -m bench check --write-baseline")
+            for f in listed:
+                print(f"  (learner, not counted) {f}")
         if failures:
             print(f"check FAILED: {len(failures)} of {n} baseline metrics of {shown} outside tolerance:")
             for f in failures:

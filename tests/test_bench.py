@@ -82,6 +82,38 @@ def test_check_passes_unperturbed_and_fails_naming_perturbed_metrics(run_dir, ca
     assert "act_us_median" not in out and "2 of" in out
 
 
+def test_check_picks_this_cpus_baseline_and_elsewhere_counts_only_deterministic_failures(
+        run_dir, tmp_path, monkeypatch, capsys):
+    import bench.check as check
+    df = pd.read_csv(run_dir / "metrics.csv")
+    j = df.index[(df.case == "siso") & (df.controller == "ddpg") & (df.metric == "offset")][0]
+    df.loc[j, "value"] += 1.0                                  # a learner outside its tolerance
+    (tmp_path / "othercpu").mkdir()
+    df.to_csv(tmp_path / "othercpu" / "metrics.csv", index=False)
+    monkeypatch.setattr(check, "BASELINE_DIR", tmp_path)
+    monkeypatch.setattr(check, "host_cpu", lambda: "thiscpu")
+    assert check.select_baseline("thiscpu", tmp_path) == (tmp_path / "othercpu" / "metrics.csv", False)
+    assert check.select_baseline("othercpu", tmp_path) == (tmp_path / "othercpu" / "metrics.csv", True)
+    assert check.select_baseline("x", tmp_path / "empty") == (None, False)
+    capsys.readouterr()
+    assert main(["check", str(run_dir)]) == 0                  # another CPU's baseline: listed, not counted
+    out = capsys.readouterr().out
+    assert "no baseline for this CPU (thiscpu)" in out and "recorded on othercpu" in out
+    assert "(learner, not counted) siso/ddpg/seed0 offset" in out and "1 outside tolerance" in out
+    i = df.index[(df.case == "mimo") & (df.controller == "lmpc") & (df.metric == "iae")][0]
+    df.loc[i, "value"] *= 1.01                                 # a deterministic controller: still a failure
+    df.to_csv(tmp_path / "othercpu" / "metrics.csv", index=False)
+    assert main(["check", str(run_dir)]) == 1
+    out = capsys.readouterr().out
+    assert "check FAILED: 1 of" in out and "mimo/lmpc/seed0 iae" in out
+    (tmp_path / "thiscpu").mkdir()                             # this CPU's own baseline: every metric counts
+    df.to_csv(tmp_path / "thiscpu" / "metrics.csv", index=False)
+    assert main(["check", str(run_dir)]) == 1
+    out = capsys.readouterr().out
+    assert "check FAILED: 2 of" in out and "not counted" not in out
+    assert check.host_cpu() and isinstance(check.host_cpu(), str)
+
+
 def test_tolerances_tight_for_deterministic_loose_for_ddpg_none_for_wall_time():
     assert tolerance_for("lmpc", "iae").rel <= 1e-5
     assert tolerance_for("ddpg", "iae").rel >= 0.1
