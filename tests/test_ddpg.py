@@ -1060,3 +1060,49 @@ def test_bf16_is_keyed_recorded_and_refused_where_unsupported(monkeypatch: pytes
     assert c.config.precision == "fp32" and "fell back" in c.precision_fallback
     info = c.prepare()
     assert info["precision"] == "fp32" and "no bf16" in info["precision_fallback"]
+
+
+def test_online_noise_decays_with_learning_steps_and_restarts_with_relearning():
+    """``online_noise_decay`` = N: the online σ falls linearly to ``online_noise_floor``·σ over N
+    learning steps, holds there, and starts again from σ when learning turns back on after a
+    switch-off; without it σ stays constant."""
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="online_noise_decay"):
+            DDPGConfig(online_noise_decay=bad)
+    with pytest.raises(ValueError, match="online_noise_floor"):
+        DDPGConfig(online_noise_floor=1.5)
+    case = _short_plant_change()
+    ctrl = make_controller("ddpg", case, profile="quick", seed=0, online_warmup_steps=0, online_noise_sigma=0.1,
+                           online_noise_decay=10, online_noise_floor=0.3, switch_min_steps=1, switch_window=5)
+    ctrl.prepare()
+    ctrl.reset()
+    sp = np.array([2.0])
+    sigmas = []
+    for t in range(15):                                   # 5ε off the setpoint: learning stays on
+        m = Measurement(t, sp + 0.5, sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        sigmas.append(ctrl.agent.noise.sigma)
+        ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
+    assert np.allclose(sigmas[:11], 0.1 * np.maximum(0.3, 1 - np.arange(11) / 10))
+    assert np.allclose(sigmas[10:], 0.03)
+    t = 15
+    while ctrl.switch.learning:                           # on the setpoint: learning (and noise) off
+        m = Measurement(t, sp.copy(), sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
+        t += 1
+    while not ctrl.switch.learning:                       # a large error: learning back on
+        m = Measurement(t, sp + 1.0, sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
+        t += 1
+    ctrl.act(Measurement(t, sp + 1.0, sp, np.zeros(0), np.array([1.0])))
+    assert ctrl.agent.noise.sigma == pytest.approx(0.1)   # exploration restarts at σ
+    plain = make_controller("ddpg", case, profile="quick", seed=0, online_warmup_steps=0, online_noise_sigma=0.1)
+    plain.prepare()
+    plain.reset()
+    for t in range(12):
+        m = Measurement(t, sp + 0.5, sp, np.zeros(0), np.array([1.0]))
+        plain.act(m)
+        assert plain.agent.noise.sigma == pytest.approx(0.1)
+        plain.observe(m._replace(t=t + 1), np.array([1.0]))

@@ -132,6 +132,11 @@ class DDPGConfig:
     online_warmup_steps: int = 200    # ours: random-action steps of the online run (≪ 50 000)
     online_updates_per_step: int = 1  # Alg. 1: one update per plant step
     online_noise_sigma: float | None = None  # None → noise_sigma
+    online_noise_decay: int | None = None  # ours: the online OU σ falls linearly to online_noise_floor·σ over
+                                      #   this many learning steps, counted from the start of the online run
+                                      #   and again from each turn-on after a switch-off (§8.7: exploration
+                                      #   resumes with learning); None: constant σ
+    online_noise_floor: float = 0.2   # ours: that fraction of σ after the decay
     pretrain_steps: int | None = None  # "pretrained" variant: steps on the pretrain case (None → train_steps)
     online_fresh_replay: bool = False  # "pretrained": start the online run with an empty replay memory (ours)
     online_recent: int | None = None  # ours: online minibatches from the last N stored transitions only
@@ -255,6 +260,12 @@ class DDPGConfig:
                              f"{self.switch_probe_every!r}, {self.switch_persist_on!r}")
         if self.switch_probe_abort is not None and self.switch_probe_abort < 1:
             raise ValueError(f"switch_probe_abort must be ≥ 1 or None, got {self.switch_probe_abort!r}")
+        if self.online_noise_decay is not None and (isinstance(self.online_noise_decay, bool)
+                                                    or not isinstance(self.online_noise_decay, int)
+                                                    or self.online_noise_decay < 1):
+            raise ValueError(f"online_noise_decay must be a positive integer or None, got {self.online_noise_decay!r}")
+        if not 0.0 <= self.online_noise_floor <= 1.0:
+            raise ValueError(f"online_noise_floor must lie in [0, 1], got {self.online_noise_floor!r}")
         if self.online_recent is not None and self.online_recent < 1:
             raise ValueError(f"online_recent must be ≥ 1 or None, got {self.online_recent!r}")
         if self.online_recent_since_relearn is not None and self.online_recent_since_relearn < 1:
@@ -275,7 +286,8 @@ class DDPGConfig:
                               "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps",
                               "switch_persist_on", "switch_persist_window", "switch_min_on_steps",
                               "switch_probe_every", "switch_probe_after_off", "switch_probe_abort",
-                              "online_recent", "online_recent_since_relearn"})
+                              "online_recent", "online_recent_since_relearn", "online_noise_decay",
+                              "online_noise_floor"})
 
     #: fields added after agents were cached: part of the key only when set, so that the keys of
     #: every configuration without them (and their cached agents) stay what they were

@@ -188,8 +188,9 @@ class DDPGController(Controller):
                                          probe_every=cfg.switch_probe_every, probe_abort=cfg.switch_probe_abort,
                                          probe_after_off=cfg.switch_probe_after_off)
             self.agent.noise.reset()
-            sigma = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
-            self.agent.noise.sigma = sigma
+            self._sigma0 = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
+            self.agent.noise.sigma = self._sigma0
+            self._noise_steps = 0                         # learning steps since exploration (re)started
             self._t_online = 0
             self._warmup_left = cfg.online_warmup_steps if cfg.variant == "online" else 0
             if cfg.variant == "pretrained":
@@ -211,6 +212,7 @@ class DDPGController(Controller):
         else:
             u = self.policy(m.y, m.y_sp, m.d if sc.nd else None)
             if self.switch.learning:                                   # §8.7: noise only while learning
+                self.agent.noise.sigma = self._online_sigma()
                 u = u + sc.to_delta(self.agent.noise.sample())
         self._pending = m                                              # the transition is formed in observe()
         return u
@@ -235,6 +237,7 @@ class DDPGController(Controller):
         elif learning:                                                  # §8.6: store and learn only while on
             if agent.store(s, sc.to_norm(u_applied), r, s2):
                 self._online_stored += 1
+            self._noise_steps += 1
             n = agent.learn(cfg.online_updates_per_step, recent=self._recent())
             self._online_updates += n
             if n:
@@ -242,7 +245,18 @@ class DDPGController(Controller):
         was_probing = self.switch.probing
         if self.switch.update(m_next.y, y_sp) and not learning and not was_probing:
             self._stored_at_relearn = self._online_stored   # back on after a switch-off: re-learning starts
+            self._noise_steps = 0
         self._learn_s += time.perf_counter() - t0
+
+    def _online_sigma(self) -> float:
+        """The online OU σ: constant, or with ``online_noise_decay`` = N falling linearly from σ to
+        ``online_noise_floor``·σ over the first N learning steps since the online run started or
+        learning last turned back on after a switch-off (a failed probe does not restart it)."""
+        cfg = self.config
+        if cfg.online_noise_decay is None:
+            return self._sigma0
+        frac = max(cfg.online_noise_floor, 1.0 - self._noise_steps / cfg.online_noise_decay)
+        return self._sigma0 * frac
 
     def _recent(self) -> int | None:
         """How many of the most recently stored transitions the online minibatches come from:
