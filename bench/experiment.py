@@ -20,6 +20,7 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
+from .check import host_cpu
 from .io import atomic_write_json, atomic_write_text, read_json, to_jsonable
 from .runfolder import (RunFolderError, clean_temporaries, locked, record_path, scan_cells, set_aside, sha256_file,
                         trajectory_path)
@@ -193,7 +194,7 @@ def run_cell(cell: Cell, profile_name: "Profile | str", out: str, prepared: tupl
     tpath = trajectory_path(Path(out), cell.id)
     traj.save(str(tpath))
     record = {"cell": cell.__dict__, "metrics": metrics, "prepare": prep, "describe": _describe(ctrl),
-              "wall_s": time.perf_counter() - t0,
+              "wall_s": time.perf_counter() - t0, "cpu": host_cpu(),
               "trajectory": {"file": tpath.relative_to(out).as_posix(), "sha256": sha256_file(tpath)}}
     if cell.scenario != NOMINAL:
         record.update(slim_scenario_record(cell, record))
@@ -387,7 +388,8 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     cfg.update(profile=profile.name, profile_description=profile.description, controller_config=profile.config,
                overrides=profile.overrides,
                external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
-               versions=_versions(), code_version=_code_version())
+               versions=_versions(), code_version=_code_version(),
+               cpus=sorted(set(cfg.get("cpus", [])) | {host_cpu()}))   # every CPU model that ran cells here
     atomic_write_json(cfg_path, cfg)
 
     status = scan_cells(out, [c.id for c in cells])

@@ -49,6 +49,11 @@ def test_run_folder_is_complete_and_tidy(run_dir):
     assert {"t_learn", "t_recover", "iae_before", "iae_after"} <= set(pc.metric)
     assert len(list((run_dir / "trajectories").glob("*.npz"))) == 17
     assert (run_dir / "config.json").exists()
+    import json
+
+    from bench.check import host_cpu
+    assert json.loads((run_dir / "config.json").read_text())["cpus"] == [host_cpu()]
+    assert json.loads((run_dir / "cells" / "siso__pid__seed0.json").read_text())["cpu"] == host_cpu()
 
 
 def test_resume_skips_finished_cells_and_gives_the_same_metrics(tmp_path, fake_registry, run_dir):
