@@ -372,6 +372,7 @@ def test_learning_switch_probe_tests_the_deterministic_policy():
             if k < 30:
                 assert not sw.learning        # the large-error rule does not see the noisy steps before it
         assert sw.learning != stays_off
+        assert sw.probes_done == 1 and sw.last_probe == pytest.approx(policy_error / 0.1)
         if not stays_off:
             assert sw.toggles[-1] == (130, True) and sw.reasons[-1] == "persistent"
         else:
@@ -1106,3 +1107,42 @@ def test_online_noise_decays_with_learning_steps_and_restarts_with_relearning():
         plain.act(m)
         assert plain.agent.noise.sigma == pytest.approx(0.1)
         plain.observe(m._replace(t=t + 1), np.array([1.0]))
+
+
+def test_keep_best_puts_the_learner_back_to_its_best_probe():
+    """``switch_keep_best``: the learner's state at the best probe since learning (re)started is kept;
+    a worse probe restores it (networks, targets, Adam), a better one replaces it; re-learning after
+    a switch-off forgets it."""
+    with pytest.raises(ValueError, match="switch_keep_best"):
+        DDPGConfig(switch_keep_best=True)
+    case = _short_plant_change()
+    ctrl = make_controller("ddpg", case, profile="quick", seed=0, online_warmup_steps=0, switch_persist_on=1.0,
+                           switch_probe_every=20, switch_persist_window=10, switch_min_steps=1,
+                           switch_keep_best=True)
+    ctrl.prepare()
+    ctrl.reset()
+    learner = ctrl.agent.learner
+    ctrl._keep_best(2.0)                                   # first probe: remembered
+    kept = learner.theta.clone()
+    learner.theta.add_(0.5)                                # learning moves the weights
+    learner.adam_m.add_(1.0)
+    ctrl._keep_best(3.0)                                   # worse: back to the best
+    assert torch.equal(learner.theta, kept) and ctrl._rollbacks == 1
+    assert np.allclose(ctrl.policy(np.array([1.0]), np.array([2.0])),
+                       ctrl.agent.numpy_policy()(np.array([1.0]), np.array([2.0])))
+    learner.theta.add_(0.25)
+    ctrl._keep_best(1.5)                                   # better: the new best, nothing restored
+    better = learner.theta.clone()
+    learner.theta.add_(0.25)
+    ctrl._keep_best(1.5)                                   # equal: nothing restored
+    assert not torch.equal(learner.theta, better) and ctrl._rollbacks == 1
+    ctrl._keep_best(4.0)
+    assert torch.equal(learner.theta, better) and ctrl._rollbacks == 2
+    assert ctrl.stats()["switch_rollbacks"] == 2.0
+    # a whole online run: probes happen, the record counts the rollbacks
+    sp = np.array([2.0])
+    for t in range(120):
+        m = Measurement(t, sp + 0.5, sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
+    assert ctrl.switch.probes_done >= 3 and ctrl._rollbacks >= 2 + ctrl.switch.probes_done - 1

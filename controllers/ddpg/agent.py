@@ -223,6 +223,8 @@ class LearningSwitch:
         self._since_on = 0            # learning steps since learning last turned back on
         self.reasons: list[str] = []  # per toggle: "off", "probe", "large" (mean |e| > on) or "persistent"
         self._probing = False         # in the first persist_window steps of a probe
+        self.probes_done = 0          # probes whose test window has ended
+        self.last_probe = float("nan")  # that window's mean max_i |e_i|/ε_i, of the last one
 
     @property
     def probing(self) -> bool:
@@ -275,6 +277,9 @@ class LearningSwitch:
         m_off = self.mean_signed if self.statistic == "mean" else self.mean_abs
         re_on = len(self.toggles) > 0   # learning has been turned back on at least once
         persist_full = self.persist_on is not None and len(self._off_abs) == self.persist_window
+        if not self.learning and self._probing and persist_full:
+            self.probes_done += 1
+            self.last_probe = sum(self._off_abs) / self.persist_window
         if (self.learning and len(self._abs) == self.window and self.steps_learning >= self.min_steps
                 and m_off < self.off and self.mean_abs <= self.on
                 and (not re_on or self._since_on >= self.min_on_steps)):

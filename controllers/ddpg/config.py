@@ -125,6 +125,8 @@ class DDPGConfig:
                                       #   (needs switch_persist_on; None: no probes)
     switch_probe_after_off: bool = False  # ours: probes only once learning has turned off a first time
                                       #   (the first learning phase runs uninterrupted)
+    switch_keep_best: bool = False    # ours: a probe worse than the best probe since learning (re)started puts the
+                                      #   learner (networks, targets, Adam) back to its state at that best probe
     switch_probe_abort: int | None = None  # ours: after this many probe steps, a probe whose mean |y − y_sp|
                                       #   exceeds switch_on·ε ends early (None: probes run their full window)
 
@@ -258,6 +260,8 @@ class DDPGConfig:
         if self.switch_probe_every is not None and (self.switch_probe_every < 1 or self.switch_persist_on is None):
             raise ValueError(f"switch_probe_every must be ≥ 1 and needs switch_persist_on, got "
                              f"{self.switch_probe_every!r}, {self.switch_persist_on!r}")
+        if self.switch_keep_best and self.switch_probe_every is None:
+            raise ValueError("switch_keep_best needs probes (switch_probe_every)")
         if self.switch_probe_abort is not None and self.switch_probe_abort < 1:
             raise ValueError(f"switch_probe_abort must be ≥ 1 or None, got {self.switch_probe_abort!r}")
         if self.online_noise_decay is not None and (isinstance(self.online_noise_decay, bool)
@@ -285,7 +289,7 @@ class DDPGConfig:
                               "online_noise_sigma", "online_fresh_replay", "pretrain_steps", "learning_switch",
                               "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps",
                               "switch_persist_on", "switch_persist_window", "switch_min_on_steps",
-                              "switch_probe_every", "switch_probe_after_off", "switch_probe_abort",
+                              "switch_probe_every", "switch_probe_after_off", "switch_probe_abort", "switch_keep_best",
                               "online_recent", "online_recent_since_relearn", "online_noise_decay",
                               "online_noise_floor"})
 

@@ -191,6 +191,10 @@ class DDPGController(Controller):
             self._sigma0 = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
             self.agent.noise.sigma = self._sigma0
             self._noise_steps = 0                         # learning steps since exploration (re)started
+            self._best_probe, self._best_state = float("inf"), None   # switch_keep_best
+            self._rollbacks = 0
+            if cfg.switch_keep_best and not hasattr(self.agent.learner, "state_dict"):
+                raise ValueError("switch_keep_best needs the fast implementation (its learner state is restored)")
             self._t_online = 0
             self._warmup_left = cfg.online_warmup_steps if cfg.variant == "online" else 0
             if cfg.variant == "pretrained":
@@ -242,11 +246,25 @@ class DDPGController(Controller):
             self._online_updates += n
             if n:
                 self.policy = agent.refresh_policy(self.policy)
-        was_probing = self.switch.probing
+        was_probing, probes = self.switch.probing, self.switch.probes_done
         if self.switch.update(m_next.y, y_sp) and not learning and not was_probing:
             self._stored_at_relearn = self._online_stored   # back on after a switch-off: re-learning starts
             self._noise_steps = 0
+            self._best_probe, self._best_state = float("inf"), None
+        if cfg.switch_keep_best and self.switch.probes_done > probes:
+            self._keep_best(self.switch.last_probe)
         self._learn_s += time.perf_counter() - t0
+
+    def _keep_best(self, probe: float) -> None:
+        """``switch_keep_best``: remember the learner at its best probe since learning (re)started;
+        after a worse probe, go back to it (the replay memory stays as it is)."""
+        learner = self.agent.learner
+        if probe < self._best_probe:
+            self._best_probe, self._best_state = probe, learner.state_dict()
+        elif self._best_state is not None and probe > self._best_probe:
+            learner.load_state_dict(self._best_state)
+            self.policy = self.agent.refresh_policy(self.policy)
+            self._rollbacks += 1
 
     def _online_sigma(self) -> float:
         """The online OU σ: constant, or with ``online_noise_decay`` = N falling linearly from σ to
@@ -278,7 +296,8 @@ class DDPGController(Controller):
                 "switch_toggles": float(len(self.switch.toggles)),
                 "switch_first_off_t": float(offs[0]) if offs else float("nan"),
                 "switch_first_on_t": float(ons[0]) if ons else float("nan"),
-                "learning_at_end": float(self.switch.learning), "online_learn_s": self._learn_s}
+                "learning_at_end": float(self.switch.learning), "online_learn_s": self._learn_s,
+                **({"switch_rollbacks": float(self._rollbacks)} if self.config.switch_keep_best else {})}
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()
