@@ -25,22 +25,29 @@ import pandas as pd
 
 from .profiles import controller_entry
 
-__all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "BASELINE_DIR", "host_cpu", "baseline_path",
-           "select_baseline", "is_learner_failure", "with_scenario"]
+__all__ = ["Tolerance", "tolerance_for", "compare", "Failure", "BASELINE_DIR", "UNKNOWN_CPU", "host_cpu",
+           "baseline_path", "select_baseline", "same_cpu_baseline", "split_learner_differences", "with_scenario"]
 
 #: the committed baselines, one folder per CPU model (relative to the project, not to the working directory)
 BASELINE_DIR = Path(__file__).resolve().parents[1] / "results" / "baseline"
 
 
+#: prefix of the name of a CPU that LLVM cannot identify: such a machine never counts as having
+#: its own baseline (two unknown CPUs need not round alike)
+UNKNOWN_CPU = "generic"
+
+
 def host_cpu() -> str:
-    """This machine's CPU model as LLVM (and numba) names it, e.g. ``"sapphirerapids"``; the
-    machine architecture where llvmlite cannot tell."""
+    """This machine's CPU model as LLVM (and numba) names it, e.g. ``"sapphirerapids"``;
+    ``"generic-<architecture>"`` where llvmlite cannot tell."""
     try:
         import llvmlite.binding as ll
         name = ll.get_host_cpu_name()
-    except (ImportError, RuntimeError):
+    except (ImportError, RuntimeError, OSError):
         name = ""
-    return name or platform.machine() or "unknown"
+    if not name or name == UNKNOWN_CPU:
+        return f"{UNKNOWN_CPU}-{platform.machine() or 'unknown'}"
+    return name
 
 
 def baseline_path(cpu: str, root: Path | None = None) -> Path:
@@ -55,15 +62,29 @@ def select_baseline(cpu: str | None = None, root: Path | None = None) -> tuple[P
     cpu = cpu or host_cpu()
     root = BASELINE_DIR if root is None else root
     own = baseline_path(cpu, root)
-    if own.is_file():
+    if own.is_file() and not cpu.startswith(UNKNOWN_CPU):
         return own, True
     others = sorted(root.glob("*/metrics.csv"))
     return (others[0], False) if others else (None, False)
 
 
-def is_learner_failure(f: "Failure") -> bool:
-    """A failure of a controller that learns (not ``deterministic``); a missing cell never is one."""
-    return f.metric != "*" and not controller_entry(f.controller).deterministic
+def same_cpu_baseline(baseline: Path, cpu: str, root: Path | None = None) -> bool:
+    """Whether ``baseline`` counts as recorded on this CPU: a committed one (under ``root``) only
+    if it is this CPU's and the CPU is known; any other file (a user's) always."""
+    root = BASELINE_DIR if root is None else root
+    try:
+        rel = baseline.resolve().relative_to(root.resolve())
+    except ValueError:
+        return True
+    return len(rel.parts) == 2 and rel.parts[0] == cpu and not cpu.startswith(UNKNOWN_CPU)
+
+
+def split_learner_differences(failures: list["Failure"]) -> tuple[list["Failure"], list["Failure"]]:
+    """``(counted, listed)``: on another CPU a learner's value outside its tolerance is listed, not
+    counted; a missing cell or metric, and every deterministic controller's failure, still counts."""
+    listed = [f for f in failures if f.why.startswith("outside tolerance")
+              and not controller_entry(f.controller).deterministic]
+    return [f for f in failures if f not in listed], listed
 
 
 @dataclass(frozen=True)

@@ -237,12 +237,13 @@ def cmd_check(a: argparse.Namespace) -> int:
     import shutil
 
     import pandas as pd
-    from .check import baseline_path, compare, host_cpu, is_learner_failure, select_baseline
+    from .check import baseline_path, compare, host_cpu, same_cpu_baseline, select_baseline, split_learner_differences
     if a.jobs is not None and a.jobs < 1:
         raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
     cpu = host_cpu()
     if a.baseline:
-        baseline, same_cpu = Path(a.baseline), True
+        baseline = Path(a.baseline)
+        same_cpu = same_cpu_baseline(baseline, cpu)
     elif a.write_baseline:
         baseline, same_cpu = baseline_path(cpu), True
     else:
@@ -292,11 +293,11 @@ def cmd_check(a: argparse.Namespace) -> int:
             raise UsageError(f"cannot check {run_dir}: {exc}") from None
         n = len(base)
         shown = "a quick-profile run" if scratch is not None else str(run_dir)
+        listed: list = []
         if not same_cpu:
-            listed = [f for f in failures if is_learner_failure(f)]
-            failures = [f for f in failures if not is_learner_failure(f)]
+            failures, listed = split_learner_differences(failures)
             print(f"check: no baseline for this CPU ({cpu}); {baseline} was recorded on "
-                  f"{baseline.parent.name}: deterministic controllers checked, learner metrics listed, not "
+                  f"{baseline.parent.name}: deterministic controllers checked, learner values listed, not "
                   f"counted ({len(listed)} outside tolerance); record this CPU's with "
                   "python -m bench check --write-baseline")
             for f in listed:
@@ -306,7 +307,11 @@ def cmd_check(a: argparse.Namespace) -> int:
             for f in failures:
                 print(f"  {f}")
             return 1
-        print(f"check passed: {shown} matches {baseline} ({n} metrics; wall times not checked)")
+        if listed:
+            print(f"check passed for the deterministic controllers: {shown} against {baseline} ({n} metrics; "
+                  f"{len(listed)} learner values differ, listed above; wall times not checked)")
+        else:
+            print(f"check passed: {shown} matches {baseline} ({n} metrics; wall times not checked)")
         return 0
     finally:
         if scratch is not None:

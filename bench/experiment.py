@@ -388,8 +388,7 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     cfg.update(profile=profile.name, profile_description=profile.description, controller_config=profile.config,
                overrides=profile.overrides,
                external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
-               versions=_versions(), code_version=_code_version(),
-               cpus=sorted(set(cfg.get("cpus", [])) | {host_cpu()}))   # every CPU model that ran cells here
+               versions=_versions(), code_version=_code_version())
     atomic_write_json(cfg_path, cfg)
 
     status = scan_cells(out, [c.id for c in cells])

@@ -52,7 +52,6 @@ def test_run_folder_is_complete_and_tidy(run_dir):
     import json
 
     from bench.check import host_cpu
-    assert json.loads((run_dir / "config.json").read_text())["cpus"] == [host_cpu()]
     assert json.loads((run_dir / "cells" / "siso__pid__seed0.json").read_text())["cpu"] == host_cpu()
 
 
@@ -117,6 +116,24 @@ def test_check_picks_this_cpus_baseline_and_elsewhere_counts_only_deterministic_
     out = capsys.readouterr().out
     assert "check FAILED: 2 of" in out and "not counted" not in out
     assert check.host_cpu() and isinstance(check.host_cpu(), str)
+    # an explicit --baseline: a committed one of another CPU counts as another CPU's, a user's file as this one's
+    assert not check.same_cpu_baseline(tmp_path / "othercpu" / "metrics.csv", "thiscpu", tmp_path)
+    assert check.same_cpu_baseline(tmp_path / "thiscpu" / "metrics.csv", "thiscpu", tmp_path)
+    assert check.same_cpu_baseline(run_dir / "metrics.csv", "thiscpu", tmp_path / "othercpu")  # not under the root
+    # a CPU that LLVM cannot name never has a baseline of its own
+    (tmp_path / "generic-x86_64").mkdir()
+    df.to_csv(tmp_path / "generic-x86_64" / "metrics.csv", index=False)
+    assert check.select_baseline("generic-x86_64", tmp_path)[1] is False
+    assert not check.same_cpu_baseline(tmp_path / "generic-x86_64" / "metrics.csv", "generic-x86_64", tmp_path)
+    # a learner's missing metric still counts on another CPU
+    fails = check.compare(pd.read_csv(run_dir / "metrics.csv").query("not (controller == 'ddpg' and metric == 'iae')"),
+                          pd.read_csv(tmp_path / "othercpu" / "metrics.csv"))
+    counted, listed = check.split_learner_differences(fails)
+    assert any(f.metric == "iae" and f.controller == "ddpg" for f in counted)
+    assert all(f.why.startswith("outside tolerance") for f in listed)
+    monkeypatch.setattr(check, "BASELINE_DIR", tmp_path / "none")    # nothing committed: one line, exit 2
+    assert main(["check", str(run_dir)]) == 2
+    assert "no baseline committed" in capsys.readouterr().err
 
 
 def test_tolerances_tight_for_deterministic_loose_for_ddpg_none_for_wall_time():

@@ -418,6 +418,7 @@ def test_learning_switch_probe_abort_ends_a_clearly_failing_probe_early():
         assert sw.toggles == [(100, False)] and sw.reasons == ["probe"]
         steps = next(k for k in range(1, 100) if sw.update(ysp + 0.5, ysp))
         assert 100 + steps == resume_at and sw.reasons[-1] == reason
+        assert sw.probes_done == 1 and sw.last_probe > 3.0        # an aborted probe is recorded too
     sw = LearningSwitch(np.array([0.1]), window=20, off=0.5, on=3.0, min_steps=20, persist_on=1.0,
                         persist_window=30, probe_every=100, probe_abort=20)
     for _ in range(100):
@@ -1123,11 +1124,17 @@ def test_keep_best_puts_the_learner_back_to_its_best_probe():
     ctrl.reset()
     learner = ctrl.agent.learner
     ctrl._keep_best(2.0)                                   # first probe: remembered
-    kept = learner.theta.clone()
-    learner.theta.add_(0.5)                                # learning moves the weights
+    kept = {k: v.clone() for k, v in learner.state_dict().items() if isinstance(v, torch.Tensor)}
+    steps = dict(learner.adam_step)
+    learner.theta.add_(0.5)                                # learning moves the weights, targets, Adam
+    learner.theta_t.add_(0.1)
     learner.adam_m.add_(1.0)
+    learner.adam_step["actor"] += 5
     ctrl._keep_best(3.0)                                   # worse: back to the best
-    assert torch.equal(learner.theta, kept) and ctrl._rollbacks == 1
+    assert ctrl._rollbacks == 1 and learner.adam_step == steps
+    for k, v in learner.state_dict().items():
+        if isinstance(v, torch.Tensor):
+            assert torch.equal(v, kept[k]), k
     assert np.allclose(ctrl.policy(np.array([1.0]), np.array([2.0])),
                        ctrl.agent.numpy_policy()(np.array([1.0]), np.array([2.0])))
     learner.theta.add_(0.25)
@@ -1139,10 +1146,29 @@ def test_keep_best_puts_the_learner_back_to_its_best_probe():
     ctrl._keep_best(4.0)
     assert torch.equal(learner.theta, better) and ctrl._rollbacks == 2
     assert ctrl.stats()["switch_rollbacks"] == 2.0
-    # a whole online run: probes happen, the record counts the rollbacks
+    # a whole online run from reset(): the first probe is the best so far, a worse one rolls back
+    ctrl.reset()
+    assert ctrl._best_state is None and ctrl._rollbacks == 0
     sp = np.array([2.0])
-    for t in range(120):
-        m = Measurement(t, sp + 0.5, sp, np.zeros(0), np.array([1.0]))
+    errors = {0: 0.2, 1: 0.4, 2: 0.15}                     # the error seen in each probe: 2ε, 4ε, 1.5ε
+    t = 0
+    while ctrl.switch.probes_done < 3:
+        m = Measurement(t, sp + errors.get(ctrl.switch.probes_done, 0.3) if ctrl.switch.probing else sp + 0.5,
+                        sp, np.zeros(0), np.array([1.0]))
         ctrl.act(m)
         ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
-    assert ctrl.switch.probes_done >= 3 and ctrl._rollbacks >= 2 + ctrl.switch.probes_done - 1
+        t += 1
+    assert ctrl._rollbacks == 1 and ctrl._best_probe == pytest.approx(1.5)
+    # learning back on after a switch-off (here: a probe that passed) forgets the best state
+    for _ in range(60):                                    # on the setpoint: learning off, the probe passes
+        m = Measurement(t, sp.copy(), sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
+        t += 1
+    assert not ctrl.switch.learning and not ctrl.switch.probing and ctrl._best_probe == 0.0
+    while not ctrl.switch.learning:
+        m = Measurement(t, sp + 1.0, sp, np.zeros(0), np.array([1.0]))
+        ctrl.act(m)
+        ctrl.observe(m._replace(t=t + 1), np.array([1.0]))
+        t += 1
+    assert ctrl._best_state is None and ctrl._best_probe == float("inf")

@@ -223,8 +223,8 @@ class LearningSwitch:
         self._since_on = 0            # learning steps since learning last turned back on
         self.reasons: list[str] = []  # per toggle: "off", "probe", "large" (mean |e| > on) or "persistent"
         self._probing = False         # in the first persist_window steps of a probe
-        self.probes_done = 0          # probes whose test window has ended
-        self.last_probe = float("nan")  # that window's mean max_i |e_i|/ε_i, of the last one
+        self.probes_done = 0          # probes whose test window has ended (or that were aborted)
+        self.last_probe = float("nan")  # the last one's mean max_i |e_i|/ε_i over its window (so far, if aborted)
 
     @property
     def probing(self) -> bool:
@@ -289,7 +289,9 @@ class LearningSwitch:
             self._toggle(False, "probe")
         elif (not self.learning and self._probing and not persist_full and self.probe_abort is not None
               and len(self._off_abs) >= self.probe_abort and sum(self._off_abs) / len(self._off_abs) > self.on):
-            self._toggle(True, "large")   # a probe failing clearly: stop it early
+            self.probes_done += 1         # a probe failing clearly: stop it early (its result so far)
+            self.last_probe = sum(self._off_abs) / len(self._off_abs)
+            self._toggle(True, "large")
         elif not self.learning and self._probing and not persist_full:
             pass                        # a probe's test window: only the persistent rule, at its end
         elif not self.learning and self.mean_abs > self.on:
