@@ -1,7 +1,9 @@
 """Scratch harness for issue 17 (case 4): online DDPG on NON-evaluation plant-change scenarios.
 
 python harness.py TAG --sp 4 --change gain=0.5 --seeds 0 1 --variant online [--opt key=value ...]
-Appends one JSON line per run to results/case4/results.jsonl (folder: $CASE4_OUT)."""
+python harness.py TAG --tuning-set --seeds 0 1 2 [--pairs 0 1 2] [--opt ...]   # the documented set
+Appends one JSON line per run to results/case4/results.jsonl (folder: $CASE4_OUT).
+Summary per tag: case4_summary.py TAG ...  (paper/decisions.md "Case 4")."""
 from __future__ import annotations
 
 import argparse, dataclasses, json, os, sys, time
@@ -16,6 +18,12 @@ from bench.metrics import compute_metrics
 
 HERE = os.environ.get("CASE4_OUT", os.path.join("results", "case4"))
 os.makedirs(HERE, exist_ok=True)
+
+
+#: the tuning set of plant changes (setpoint, change), none of them the evaluation scenario
+#: (setpoint 2, gain ×2): sessions 6–8 used the first four, session 9 all six
+TUNING_SET = ((3.0, "gain=2.5"), (5.0, "gain=0.5"), (4.0, "pole=0.7"), (6.0, "gain=1.5"),
+              (2.5, "gain=2.5"), (7.0, "gain=2"))
 
 
 def scenario(sp: float, change: dict, seed: int, n: int = 6000, t_change: int = 3000):
@@ -104,10 +112,15 @@ if __name__ == "__main__":
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--variant", default="online")
     ap.add_argument("--opt", nargs="*", default=[])
+    ap.add_argument("--tuning-set", action="store_true", help="the TUNING_SET pairs instead of --sp × --change")
+    ap.add_argument("--pairs", type=int, nargs="+", default=None, help="with --tuning-set: these pairs only")
     a = ap.parse_args()
     os.makedirs(os.path.join(HERE, "traj"), exist_ok=True)
     opts = dict(parse_opt(s) for s in a.opt)
-    for sp in a.sp:
-        for ch in a.change:
-            for seed in a.seeds:
-                run(a.tag, sp, ch, seed, a.variant, opts)
+    if a.tuning_set:
+        pairs = [TUNING_SET[i] for i in (a.pairs if a.pairs is not None else range(len(TUNING_SET)))]
+    else:
+        pairs = [(sp, ch) for sp in a.sp for ch in a.change]
+    for sp, ch in pairs:
+        for seed in a.seeds:
+            run(a.tag, sp, ch, seed, a.variant, opts)
