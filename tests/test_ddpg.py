@@ -614,6 +614,7 @@ def test_for_case_applies_the_variant_values_of_a_case_profile():
     pre = DDPGConfig.for_case("plant_change", "standard", variant="pretrained")
     assert online.switch_probe_every == pre.switch_probe_every == 300
     assert online.online_recent_since_relearn is None and pre.online_recent_since_relearn == 32
+    assert online.online_updates_per_step == 20 and pre.online_updates_per_step == 10
     assert DDPGConfig.for_case("plant_change", "standard", variant="pretrained",
                                online_recent_since_relearn=None).online_recent_since_relearn is None
     assert DDPGConfig.for_case("plant_change", "paper", variant="pretrained") == DDPGConfig(variant="pretrained")

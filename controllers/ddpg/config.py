@@ -361,9 +361,14 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "switch_min_on_steps": 100,   # ≥ 100 learning steps after each turn-on
             "switch_probe_every": 300,    # a noise-free probe of the policy every 300 learning steps
             "online_recent": 1000,        # online minibatches from the last 1000 transitions
-            "variants": {"pretrained": {  # pretrained on siso (its replay holds only the first ≈ 250 s online):
-                "online_recent_since_relearn": 32,   # re-learning from the transitions stored since it began
-            }},
+            "variants": {
+                "online": {               # from scratch: 20 updates per plant step (30/30 tuning runs recovered, 10: 28/30)
+                    "online_updates_per_step": 20,
+                },
+                "pretrained": {           # pretrained on siso (its replay holds only the first ≈ 250 s online):
+                    "online_recent_since_relearn": 32,   # re-learning from the transitions stored since it began
+                },
+            },
         },
     },
     "quick": {},
