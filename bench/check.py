@@ -80,9 +80,10 @@ def same_cpu_baseline(baseline: Path, cpu: str, root: Path | None = None) -> boo
 
 
 def split_learner_differences(failures: list["Failure"]) -> tuple[list["Failure"], list["Failure"]]:
-    """``(counted, listed)``: on another CPU a learner's value outside its tolerance is listed, not
-    counted; a missing cell or metric, and every deterministic controller's failure, still counts."""
-    listed = [f for f in failures if f.why.startswith("outside tolerance")
+    """``(counted, listed)``: on another CPU a learner's value outside its tolerance (or NaN: e.g. a
+    settling that never happens) is listed, not counted; a missing cell or metric, and every
+    deterministic controller's failure, still counts."""
+    listed = [f for f in failures if f.why.startswith(("outside tolerance", "NaN in the run"))
               and not controller_entry(f.controller).deterministic]
     return [f for f in failures if f not in listed], listed
 
@@ -156,7 +157,7 @@ def compare(run: pd.DataFrame, baseline: pd.DataFrame) -> list[Failure]:
     cells absent from the run are reported once each."""
     run, baseline = with_scenario(run), with_scenario(baseline)
     key = ["case", "scenario", "controller", "seed", "metric"]
-    merged = baseline.merge(run, on=key, how="left", suffixes=("_base", "_run"))
+    merged = baseline.merge(run, on=key, how="left", suffixes=("_base", "_run"), indicator="presence")
     run_cells = set(map(tuple, run[["case", "scenario", "controller", "seed"]].drop_duplicates().values.tolist()))
     failures: list[Failure] = []
     missing_cells: set[tuple] = set()
@@ -171,7 +172,8 @@ def compare(run: pd.DataFrame, baseline: pd.DataFrame) -> list[Failure]:
                 failures.append(Failure(*cell, "*", None, None, "cell missing from the run"))
             continue
         if pd.isna(r.value_run) and not pd.isna(r.value_base):
-            failures.append(Failure(*cell, r.metric, None, float(r.value_base), "metric missing or NaN in the run"))
+            why = "metric missing from the run" if r.presence == "left_only" else "NaN in the run"
+            failures.append(Failure(*cell, r.metric, None, float(r.value_base), why))
             continue
         if not tol.ok(float(r.value_run), float(r.value_base)):
             failures.append(Failure(*cell, r.metric, float(r.value_run), float(r.value_base),

@@ -131,6 +131,11 @@ def test_check_picks_this_cpus_baseline_and_elsewhere_counts_only_deterministic_
     counted, listed = check.split_learner_differences(fails)
     assert any(f.metric == "iae" and f.controller == "ddpg" for f in counted)
     assert all(f.why.startswith("outside tolerance") for f in listed)
+    run_nan = pd.read_csv(run_dir / "metrics.csv")                 # a learner's NaN (never settled): listed
+    run_nan.loc[(run_nan.controller == "ddpg") & (run_nan.metric == "iae"), "value"] = float("nan")
+    counted, listed = check.split_learner_differences(check.compare(run_nan, pd.read_csv(tmp_path / "othercpu" / "metrics.csv")))
+    assert any(f.metric == "iae" and f.why == "NaN in the run" for f in listed)
+    assert not any(f.metric == "iae" and f.controller == "ddpg" for f in counted)
     monkeypatch.setattr(check, "BASELINE_DIR", tmp_path / "none")    # nothing committed: one line, exit 2
     assert main(["check", str(run_dir)]) == 2
     assert "no baseline committed" in capsys.readouterr().err
