@@ -16,6 +16,7 @@ and the learners' differences are listed, not counted (``select_baseline``).
 from __future__ import annotations
 
 import fnmatch
+import functools
 import math
 import platform
 from dataclasses import dataclass
@@ -37,6 +38,7 @@ BASELINE_DIR = Path(__file__).resolve().parents[1] / "results" / "baseline"
 UNKNOWN_CPU = "generic"
 
 
+@functools.lru_cache(maxsize=1)
 def host_cpu() -> str:
     """This machine's CPU model as LLVM (and numba) names it, e.g. ``"sapphirerapids"``;
     ``"generic-<architecture>"`` where llvmlite cannot tell."""

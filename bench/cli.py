@@ -252,7 +252,6 @@ def cmd_check(a: argparse.Namespace) -> int:
             raise UsageError(f"no baseline committed under {baseline_path(cpu).parent.parent}; "
                              "write one with: python -m bench check --write-baseline")
     if a.write_baseline:
-        import shutil
         if a.run_dir is not None:
             raise UsageError("--write-baseline runs the check's own selection; give no RUN_DIR")
         scratch = Path(tempfile.mkdtemp(prefix="bench-baseline-"))

@@ -247,6 +247,11 @@ class LearningSwitch:
         turned off (``nan`` while learning)."""
         return float(np.mean(self._off_abs)) if self._off_abs and not self.learning else float("nan")
 
+    def _record_probe(self) -> None:
+        """A probe's test ends (its window full, or aborted): count it, keep its mean max_i |e_i|/ε_i."""
+        self.probes_done += 1
+        self.last_probe = sum(self._off_abs) / len(self._off_abs)
+
     def _toggle(self, learning: bool, reason: str) -> None:
         self.learning = learning
         self.toggles.append((self._t, learning))
@@ -278,8 +283,7 @@ class LearningSwitch:
         re_on = len(self.toggles) > 0   # learning has been turned back on at least once
         persist_full = self.persist_on is not None and len(self._off_abs) == self.persist_window
         if not self.learning and self._probing and persist_full:
-            self.probes_done += 1
-            self.last_probe = sum(self._off_abs) / self.persist_window
+            self._record_probe()
         if (self.learning and len(self._abs) == self.window and self.steps_learning >= self.min_steps
                 and m_off < self.off and self.mean_abs <= self.on
                 and (not re_on or self._since_on >= self.min_on_steps)):
@@ -289,8 +293,7 @@ class LearningSwitch:
             self._toggle(False, "probe")
         elif (not self.learning and self._probing and not persist_full and self.probe_abort is not None
               and len(self._off_abs) >= self.probe_abort and sum(self._off_abs) / len(self._off_abs) > self.on):
-            self.probes_done += 1         # a probe failing clearly: stop it early (its result so far)
-            self.last_probe = sum(self._off_abs) / len(self._off_abs)
+            self._record_probe()          # a probe failing clearly: stop it early (its result so far)
             self._toggle(True, "large")
         elif not self.learning and self._probing and not persist_full:
             pass                        # a probe's test window: only the persistent rule, at its end

@@ -190,8 +190,7 @@ class DDPGController(Controller):
             self.agent.noise.reset()
             self._sigma0 = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
             self.agent.noise.sigma = self._sigma0
-            self._noise_steps = 0                         # learning steps since exploration (re)started
-            self._best_probe, self._best_state = float("inf"), None   # switch_keep_best
+            self._start_learning_phase()
             self._rollbacks = 0
             if cfg.switch_keep_best and not hasattr(self.agent.learner, "state_dict"):
                 raise ValueError("switch_keep_best needs the fast implementation (its learner state is restored)")
@@ -249,11 +248,17 @@ class DDPGController(Controller):
         was_probing, probes = self.switch.probing, self.switch.probes_done
         if self.switch.update(m_next.y, y_sp) and not learning and not was_probing:
             self._stored_at_relearn = self._online_stored   # back on after a switch-off: re-learning starts
-            self._noise_steps = 0
-            self._best_probe, self._best_state = float("inf"), None
+            self._start_learning_phase()
         if cfg.switch_keep_best and self.switch.probes_done > probes:
             self._keep_best(self.switch.last_probe)
         self._learn_s += time.perf_counter() - t0
+
+    def _start_learning_phase(self) -> None:
+        """The online run starts, or learning turns back on after a switch-off: exploration noise
+        restarts its decay (``online_noise_decay``) and the best probed state is forgotten
+        (``switch_keep_best``)."""
+        self._noise_steps = 0                         # learning steps since exploration (re)started
+        self._best_probe, self._best_state = float("inf"), None
 
     def _keep_best(self, probe: float) -> None:
         """``switch_keep_best``: remember the learner at its best probe since learning (re)started;
