@@ -312,6 +312,37 @@ def test_learning_switch_persistent_offset_turns_learning_back_on():
     assert steps == 30
 
 
+def test_learning_switch_persist_outside_catches_a_cycle_through_the_band_edge():
+    """Issue 17: a period-2 cycle at 1.1ε / 0.1ε (mean |e| 0.6ε, below the 1ε mean rule, but every
+    other step outside ε, so never 50 steps within ε) stays off under the mean rule alone; with
+    ``persist_outside=0.5`` it turns learning back on when the window is full."""
+    ysp = np.array([2.0])
+    cycle = (np.array([2.11]), np.array([2.01]))
+    old = _switched_off(persist_on=1.0, persist_window=100)
+    for k in range(2000):
+        old.update(cycle[k % 2], ysp)
+    assert not old.learning and old.toggles == [(20, False)]
+    sw = _switched_off(persist_on=1.0, persist_window=100, persist_outside=0.5)
+    steps = next(k for k in range(1, 1000) if sw.update(cycle[k % 2], ysp))
+    assert steps == 100 and sw.reasons[-1] == "persistent"
+    # a quarter of the steps outside ε is not a persistent offset at 0.5
+    sw = _switched_off(persist_on=1.0, persist_window=100, persist_outside=0.5)
+    for k in range(2000):
+        assert not sw.update(cycle[0] if k % 4 == 0 else ysp, ysp)
+    # sensor noise of std 0.8ε around the setpoint (≈ 21 % of the steps outside ε) does not either
+    rng = np.random.default_rng(1)
+    sw = _switched_off(persist_on=1.0, persist_window=100, persist_outside=0.5)
+    for _ in range(5000):
+        assert not sw.update(ysp + rng.normal(0.0, 0.08, 1), ysp)
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="persist_outside"):
+            LearningSwitch(np.array([0.1]), 10, 0.5, 3.0, persist_on=1.0, persist_outside=bad)
+    with pytest.raises(ValueError, match="persist_outside"):
+        LearningSwitch(np.array([0.1]), 10, 0.5, 3.0, persist_outside=0.5)
+    with pytest.raises(ValueError, match="switch_persist_outside"):
+        DDPGConfig(switch_persist_outside=0.5)
+
+
 def test_learning_switch_noise_inside_eps_does_not_turn_learning_on():
     rng = np.random.default_rng(0)
     ysp = np.array([2.0])

@@ -176,7 +176,11 @@ class LearningSwitch:
     ``persist_on``, learning also turns back on once it has been off for ``persist_window``
     steps and the running mean of ``max_i |e_i|/ε_i`` over those steps — noise-free, after the
     switch — exceeds ``persist_on`` (e.g. 1: the output holds outside the band on average).  The
-    off-period is then a test of the deterministic policy.  ``min_on_steps`` (ours, 0: none):
+    off-period is then a test of the deterministic policy.  ``persist_outside`` (ours, None: off):
+    learning also turns back on when at least this fraction of those steps have some
+    ``|e_i| > ε_i`` — the tracking criterion of ``t_learn``/``t_recover`` (every step within ε), so a
+    limit cycle whose peaks leave the band (mean error below ``persist_on``) counts as an offset.
+    ``min_on_steps`` (ours, 0: none):
     after learning turns back on, at least this many learning steps before it may turn off.
 
     Probe (ours, ``probe_every`` not None, needs ``persist_on``): with exploration on, the output
@@ -193,13 +197,18 @@ class LearningSwitch:
     def __init__(self, eps: np.ndarray, window: int, off: float, on: float, min_steps: int = 0,
                  enabled: bool = True, statistic: str = "mean", persist_on: float | None = None,
                  persist_window: int = 100, min_on_steps: int = 0, probe_every: int | None = None,
-                 probe_abort: int | None = None, probe_after_off: bool = False) -> None:
+                 probe_abort: int | None = None, probe_after_off: bool = False,
+                 persist_outside: float | None = None) -> None:
         if statistic not in ("mean", "abs"):
             raise ValueError(f"switch statistic {statistic!r} is unknown; allowed: ['abs', 'mean']")
         if persist_window < 1:
             raise ValueError(f"persist_window must be ≥ 1, got {persist_window!r}")
         if probe_every is not None and (probe_every < 1 or persist_on is None):
             raise ValueError(f"probe_every must be ≥ 1 and needs persist_on, got {probe_every!r}, {persist_on!r}")
+        if persist_outside is not None and (persist_on is None or not 0.0 < persist_outside <= 1.0):
+            raise ValueError(f"persist_outside must lie in (0, 1] and needs persist_on, got {persist_outside!r}, "
+                             f"{persist_on!r}")
+        self.persist_outside = None if persist_outside is None else float(persist_outside)
         self.probe_every = None if probe_every is None else int(probe_every)
         self.probe_abort = None if probe_abort is None else int(probe_abort)
         self.probe_after_off = bool(probe_after_off)
@@ -246,6 +255,14 @@ class LearningSwitch:
         """Running mean of ``max_i |e_i|/ε_i`` over the last ``persist_window`` steps since learning
         turned off (``nan`` while learning)."""
         return float(np.mean(self._off_abs)) if self._off_abs and not self.learning else float("nan")
+
+    def _persistent(self) -> bool:
+        """The full off-window holds a persistent offset: its mean ``max_i |e_i|/ε_i`` exceeds
+        ``persist_on``, or (``persist_outside``) at least that fraction of its steps lie outside ε."""
+        w = self._off_abs
+        if sum(w) / len(w) > self.persist_on:
+            return True
+        return self.persist_outside is not None and sum(a > 1.0 for a in w) >= self.persist_outside * len(w)
 
     def _record_probe(self) -> None:
         """A probe's test ends (its window full, or aborted): count it, keep its mean max_i |e_i|/ε_i."""
@@ -299,8 +316,7 @@ class LearningSwitch:
             pass                        # a probe's test window: only the persistent rule, at its end
         elif not self.learning and self.mean_abs > self.on:
             self._toggle(True, "large")
-        elif (not self.learning and persist_full
-              and sum(self._off_abs) / self.persist_window > self.persist_on):
+        elif not self.learning and persist_full and self._persistent():
             self._toggle(True, "persistent")
         else:
             if persist_full:

@@ -119,6 +119,8 @@ class DDPGConfig:
                                       #   switch_persist_window steps, mean |y − y_sp| over them > this·ε
                                       #   (a persistent offset; None: only the switch_on rule, as before)
     switch_persist_window: int = 100  # ours: window [steps] of that rule, counted from the switch-off
+    switch_persist_outside: float | None = None  # ours: learning also back on when at least this fraction of
+                                      #   that window's steps lie outside ε (needs switch_persist_on; None: off)
     switch_min_on_steps: int = 0      # ours: learning steps after each turn-on before learning may stop again
     switch_probe_every: int | None = None  # ours: after this many learning steps (since a turn-on or the last
                                       #   probe), stop learning and noise to test the deterministic policy
@@ -257,6 +259,10 @@ class DDPGConfig:
             raise ValueError(f"state_clip must be > 0 or None, got {self.state_clip!r}")
         if self.switch_persist_on is not None and not self.switch_persist_on > 0:
             raise ValueError(f"switch_persist_on must be > 0 or None, got {self.switch_persist_on!r}")
+        if self.switch_persist_outside is not None and (self.switch_persist_on is None
+                                                        or not 0.0 < self.switch_persist_outside <= 1.0):
+            raise ValueError(f"switch_persist_outside must lie in (0, 1] and needs switch_persist_on, got "
+                             f"{self.switch_persist_outside!r}, {self.switch_persist_on!r}")
         if self.switch_probe_every is not None and (self.switch_probe_every < 1 or self.switch_persist_on is None):
             raise ValueError(f"switch_probe_every must be ≥ 1 and needs switch_persist_on, got "
                              f"{self.switch_probe_every!r}, {self.switch_persist_on!r}")
@@ -288,7 +294,7 @@ class DDPGConfig:
                               "online_updates_per_step",
                               "online_noise_sigma", "online_fresh_replay", "pretrain_steps", "learning_switch",
                               "switch_statistic", "switch_window", "switch_off", "switch_on", "switch_min_steps",
-                              "switch_persist_on", "switch_persist_window", "switch_min_on_steps",
+                              "switch_persist_on", "switch_persist_window", "switch_min_on_steps", "switch_persist_outside",
                               "switch_probe_every", "switch_probe_after_off", "switch_probe_abort", "switch_keep_best",
                               "online_recent", "online_recent_since_relearn", "online_noise_decay",
                               "online_noise_floor"})
@@ -357,7 +363,8 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         },
         "plant_change": {                 # the online run's learning switch (setting "P", chosen on four
                                           #   plant changes that are not the evaluation scenario):
-            "switch_persist_on": 1.0,     # a persistent offset > 1ε over 100 noise-free steps turns learning on
+            "switch_persist_on": 1.0,     # a persistent offset > 1ε over 100 noise-free steps turns learning on,
+            "switch_persist_outside": 0.5,  #   and so do ≥ 50 of those steps outside ε (a cycle through the band's edge)
             "switch_min_on_steps": 100,   # ≥ 100 learning steps after each turn-on
             "switch_probe_every": 300,    # a noise-free probe of the policy every 300 learning steps
             "online_recent": 1000,        # online minibatches from the last 1000 transitions

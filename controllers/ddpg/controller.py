@@ -186,7 +186,8 @@ class DDPGController(Controller):
                                          persist_window=cfg.switch_persist_window,
                                          min_on_steps=cfg.switch_min_on_steps,
                                          probe_every=cfg.switch_probe_every, probe_abort=cfg.switch_probe_abort,
-                                         probe_after_off=cfg.switch_probe_after_off)
+                                         probe_after_off=cfg.switch_probe_after_off,
+                                         persist_outside=cfg.switch_persist_outside)
             self.agent.noise.reset()
             self._sigma0 = cfg.noise_sigma if cfg.online_noise_sigma is None else cfg.online_noise_sigma
             self.agent.noise.sigma = self._sigma0
