@@ -633,19 +633,25 @@ def test_controller_uses_the_config_it_is_given():
     ctrl = DDPGController(plants.make_case("mimo"), cfg)
     assert ctrl.config is cfg and cfg.to_dict() == before
     assert ctrl.config.gamma == 0.99 and ctrl.scaling.u_map is None
-    assert make_controller("ddpg", "mimo", profile="standard", seed=0).config == DDPGConfig.for_case(
+    made, resolved = make_controller("ddpg", "mimo", profile="standard", seed=0), DDPGConfig.for_case(
         "mimo", "standard", seed=0)
+    if made.precision_fallback is not None:              # a CPU without bf16 products: the recorded fallback
+        assert resolved.precision == "bf16" and made.config.precision == "fp32"
+        resolved = dataclasses.replace(resolved, precision="fp32")
+    assert made.config == resolved
     assert DDPGController(plants.make_case("siso")).config == DDPGConfig()
 
 
 def test_for_case_applies_the_variant_values_of_a_case_profile():
     # standard plant_change: the learning switch "P" for both variants; the pretrained one also
-    # re-learns from the transitions stored since re-learning began; explicit keywords still win
+    # re-learns from the transitions stored since re-learning began and probes twice as often;
+    # explicit keywords still win
     online = DDPGConfig.for_case("plant_change", "standard")
     pre = DDPGConfig.for_case("plant_change", "standard", variant="pretrained")
-    assert online.switch_probe_every == pre.switch_probe_every == 300
+    assert online.switch_persist_outside == pre.switch_persist_outside == 0.5
+    assert online.switch_probe_every == 300 and pre.switch_probe_every == 150
     assert online.online_recent_since_relearn is None and pre.online_recent_since_relearn == 32
-    assert online.online_updates_per_step == 20 and pre.online_updates_per_step == 10
+    assert online.online_updates_per_step == pre.online_updates_per_step == 20
     assert DDPGConfig.for_case("plant_change", "standard", variant="pretrained",
                                online_recent_since_relearn=None).online_recent_since_relearn is None
     assert DDPGConfig.for_case("plant_change", "paper", variant="pretrained") == DDPGConfig(variant="pretrained")

@@ -351,7 +351,7 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "batch_size": 256,            # lower plateau (Table 1: 32)
             "select_every": 10_000,       # checkpoint selection on 20 fixed training episodes
             "action_basis": "svd",        # actions along the singular directions of the nominal gain
-            "precision": "bf16",          # the products in bfloat16 (minibatch 256: ≈ 1.6× the fp32 updates/s);
+            "precision": "bf16",          # the products in bfloat16 (minibatch 256: 1.6× (Xeon) to 2.8× (Zen 5) the fp32 updates/s);
                                           #   paper/decisions.md "DDPG in bfloat16"
         },
         "hvac": {
@@ -374,6 +374,8 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
                 },
                 "pretrained": {           # pretrained on siso (its replay holds only the first ≈ 250 s online):
                     "online_recent_since_relearn": 32,   # re-learning from the transitions stored since it began
+                    "switch_probe_every": 150,           # probes twice as often, 20 updates per step (tuning set:
+                    "online_updates_per_step": 20,       #   30/30, mean t_recover 258 s; 300 and 10: 30/30, 394 s)
                 },
             },
         },
