@@ -64,10 +64,13 @@ def test_each_family_changes_exactly_what_it_says(name):
 
 
 def test_noise_is_seeded_reproducible_and_zero_is_nominal_bit_for_bit():
+    designed = {}   # one PID design per seed, reset before every run (as the runner reuses designs)
+
     def run(name, seed):
         world = make_world(name, seed) if name else plants.make_case("mimo", seed=seed)
-        ctrl = controllers.make_controller("pid", plants.make_case("mimo", seed=seed))
-        return run_closed_loop(world, ctrl, seed=seed)
+        if seed not in designed:
+            designed[seed] = controllers.make_controller("pid", plants.make_case("mimo", seed=seed))
+        return run_closed_loop(world, designed[seed], seed=seed)
 
     a, b, c = run("mimo/noise-1", 0), run("mimo/noise-1", 0), run("mimo/noise-1", 1)
     assert np.array_equal(a.u, b.u) and not np.array_equal(a.u, c.u)
