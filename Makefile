@@ -17,7 +17,7 @@ setup: $(BIN)/python
 # line closes the output
 test: setup
 	$(BIN)/python -m bench check
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2
 
 bench: setup
 	$(BIN)/python -m bench run --all
