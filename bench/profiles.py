@@ -80,7 +80,7 @@ PROFILES = {
     "quick": Profile("quick", seeds=1,
                      description="CI smoke run: 1 seed, DDPG trained for seconds (does not learn well)"),
     "standard": Profile("standard", seeds=3,
-                        description="the benchmark: 3 seeds, DDPG trained 60 000 (siso), 150 000 (mimo, minibatch 256, actions along the plant's singular directions), 250 000 (hvac) steps (20–30 min in all on 2 cores, by CPU model)"),
+                        description="the benchmark: 3 seeds, DDPG trained 60 000 (siso), 150 000 (mimo, minibatch 256, actions along the plant's singular directions), 250 000 (hvac) steps (20–30 min in all on 2 cores of a Zen 5 or Sapphire Rapids; ≈ 1 h on a Zen 3)"),
     "paper": Profile("paper", seeds=3,
                      description="Table 1 of the paper exactly (50 000 warm-up steps; hours on a CPU)"),
 }

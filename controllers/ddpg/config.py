@@ -374,8 +374,8 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
                 },
                 "pretrained": {           # pretrained on siso (its replay holds only the first ≈ 250 s online):
                     "online_recent_since_relearn": 32,   # re-learning from the transitions stored since it began
-                    "switch_probe_every": 150,           # probes twice as often, 20 updates per step (tuning set:
-                    "online_updates_per_step": 20,       #   30/30, mean t_recover 258 s; 300 and 10: 30/30, 394 s)
+                    "switch_probe_every": 150,           # probes twice as often, with 20 updates per step:
+                    "online_updates_per_step": 20,       #   paper/decisions.md "Case 4", session 10
                 },
             },
         },
