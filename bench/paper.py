@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
 
+from controllers.ddpg.config import DDPGConfig, changes_from_table1
 from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED, REGISTRY
 
 from .check import with_scenario
@@ -23,6 +25,7 @@ from .experiment import load_records
 from .figures import LEARNING_CURVES
 from .io import atomic_write_text, read_json
 from .formatting import fmt
+from .robustness import HOLD
 
 __all__ = ["write_paper_report"]
 
@@ -72,20 +75,169 @@ def _verdict(df: pd.DataFrame, case: Any) -> str:
                              f"learned), t_recover {fmt(_val(df, name, ctrl, 't_recover'), 0)} s "
                              f"({n - tr_nan}/{n} recovered)")
         return "; ".join(parts)
-    ok = "reproduced" if off <= 2.0 else "not reproduced"
-    return f"{ok}: mean offset/ε = {fmt(off, 2)} (criterion ≤ 2)"
+    ok = "reproduced" if off <= HOLD else "not reproduced"
+    return f"{ok}: mean offset/ε = {fmt(off, 2)} (criterion ≤ {HOLD:g})"
 
 
-def _claims_table(df: pd.DataFrame) -> str:
-    rows = [f"| case | the paper | DDPG (`{PAPER_AGENT}`) here | best classical here (IAE norm) | DDPG IAE norm |",
-            "|---|---|---|---|---|"]
+class PaperClaim(NamedTuple):
+    """One result the paper reports about DDPG on one of its examples, as its text says it.
+
+    ``example``: the paper's "Case N" (§6.N), matched to the registered case whose ``paper`` title
+    starts with "Case N"; ``reward``: the reward of that result, ``"linear"`` (eq. 17) or ``"polar"``
+    (eq. 18), as ``Case.reward``; ``tracks``: True when the paper reports that DDPG with this reward
+    tracks the setpoints, False when it reports an offset (a negative result); ``says``: the claim
+    in one clause; ``line``: the line of the paper's text as this project has it (``SEED_TEXT``)
+    that says it, ``quote``: its words there (fragments of the line joined by " … ");
+    ``t_learn``/``t_recover``: the paper's times [s] on a case with plant changes."""
+
+    example: int
+    reward: str
+    tracks: bool
+    says: str
+    line: int
+    quote: str
+    t_learn: float | None = None
+    t_recover: float | None = None
+
+
+#: The file of the paper's text that ``PaperClaim.line`` counts in (the project's seed text).
+SEED_TEXT = "000_fe2f75d4bcbd8125.txt"
+
+PAPER_CLAIMS: tuple[PaperClaim, ...] = (
+    PaperClaim(1, "linear", True, "learned with eq. 17, the policy tracks the moisture setpoint (responses shown, "
+               "no numbers)", 362,
+               "The system is learned using Algorithm 1 with the reward hypothesis given in equation (17)."),
+    PaperClaim(2, "linear", True, "learned with eq. 17, the policy tracks both compositions (responses shown, "
+               "no numbers)", 389,
+               "The system is trained using the learning algorithm with the reward hypothesis given in equation (17)."),
+    PaperClaim(3, "linear", False, "eq. 17 leaves an offset and does not learn", 425,
+               "The linear reward hypothesis (17) on this system resulted in an offset and is not able to learn "
+               "the system."),
+    PaperClaim(3, "polar", True, "eq. 18 tracks a setpoint step, smooth and without offset (responses shown, "
+               "no numbers)", 425,
+               "With discrete polar reward hypothesis, we found the response to be less noisy, smooth and "
+               "eliminated offset."),
+    PaperClaim(4, "linear", True, "learning online with eq. 17 at setpoint 2, it tracks after ≈ 2700 s and, once "
+               "the gain has doubled, again ≈ 1500 s after the change", 441,
+               "for setpoint 2 with linear reward hypothesis. … at around 2700 seconds. … We increased the gain by "
+               "two times. … after around 1500 seconds once the model was changed.", 2700.0, 1500.0),
+)
+
+_EQ = {"linear": "eq. 17", "polar": "eq. 18"}
+
+
+def _example(case: Any) -> int:
+    """The paper's case number of a registered case: its ``paper`` title starts with "Case N"."""
+    m = re.match(r"Case (\d+)\b", case.paper[0])
+    if m is None:
+        raise ValueError(f"the paper title of case {case.name!r} does not start with 'Case N': {case.paper[0]!r}")
+    return int(m.group(1))
+
+
+def _run_settings(cfg: dict[str, Any] | None, default: str) -> tuple[str, dict[str, Any]]:
+    """The DDPG profile of a run from its ``config.json`` (``ddpg_profile``, else ``budgets`` — the
+    profile whose budgets a bench profile gives its controllers —, else ``profile``, else
+    ``default``) and the DDPG fields the run set on top (``overrides``, ``controller_config``)."""
+    cfg = cfg or {}
+    fields = set(DDPGConfig.__dataclass_fields__) - {"profile", "seed"}
+    over = {k: v for k, v in (cfg.get("overrides") or {}).items() if k in fields}
+    over.update({k: v for k, v in ((cfg.get("controller_config") or {}).get(PAPER_AGENT) or {}).items() if k in fields})
+    return str(cfg.get("ddpg_profile") or cfg.get("budgets") or cfg.get("profile") or default), over
+
+
+def _setting(case: Any, profile: str, overrides: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """The paper's agent on ``case`` under ``profile`` and ``overrides``: the reward it uses, its
+    changes from Table 1 (``changes_from_table1``) and those of them not made on every case."""
+    cfg = DDPGConfig.for_case(case, profile, **overrides)
+    changed, common = changes_from_table1(cfg), changes_from_table1(DDPGConfig(profile, **overrides))
+    return cfg.reward or case.reward, changed, {k: v for k, v in changed.items() if common.get(k) != v}
+
+
+def _changes(case: Any | None, changes: dict[str, tuple[Any, Any]]) -> str:
+    """``"field Table-1 value → used value, …"``; the reward by its equation."""
+    def eq(r: str | None) -> str:
+        return _EQ.get(r or (case.reward if case is not None else ""), "the case's")
+    return ", ".join(f"reward {eq(a)} → {eq(b)}" if k == "reward" else f"{k} {a} → {b}"
+                     for k, (a, b) in changes.items())
+
+
+def _judge(df: pd.DataFrame | None, case: Any, claim: PaperClaim, profile: str,
+           overrides: dict[str, Any]) -> tuple[str, str]:
+    """(label, cell) of the paper's agent on ``case`` in ``df`` (a run of ``profile``) against
+    ``claim``.  The run tracks when its offset/ε on the fixed evaluation scenario, mean over seeds,
+    is ≤ ``HOLD``; on a case with plant changes, when every seed learns and recovers and the means
+    are within the paper's times.  Label: "agrees" when the run does what the claim says — tracks
+    for a positive claim, does not track for a negative one (an offset) — else "disagrees"; "not
+    tested" when the run uses the other reward on this case; "not run"."""
+    if df is None or math.isnan(_val(df, case.name, PAPER_AGENT, "offset_over_eps")):
+        return "not run", "not run"
+    reward = _setting(case, profile, overrides)[0]
+    if reward != claim.reward:
+        return "not tested", f"not tested: uses {_EQ[reward]} on this case"
+    ours = df[(df.case == case.name) & (df.controller == PAPER_AGENT)]
+    if claim.t_learn is not None:
+        tracks, parts = True, []
+        for metric, bound in (("t_learn", claim.t_learn), ("t_recover", claim.t_recover)):
+            v = ours[ours.metric == metric].value.to_numpy(dtype=float)
+            every = v.size > 0 and bool(np.isfinite(v).all())
+            ok = every and float(v.mean()) <= bound
+            tracks = tracks and ok
+            parts.append(f"{metric} {_got_there(v)}" + (f" {'≤' if ok else '>'} {bound:.0f} s" if every else ""))
+        what = f"{'within' if tracks else 'not within'} the paper's times: {', '.join(parts)}"
+    else:
+        off = _val(df, case.name, PAPER_AGENT, "offset_over_eps")
+        tracks = off <= HOLD
+        what = f"{'tracks' if tracks else 'leaves an offset'}: offset/ε {fmt(off, 2)} {'≤' if tracks else '>'} {HOLD:g}"
+    label = "agrees" if tracks == claim.tracks else "disagrees"
+    n = ours.seed.nunique()
+    return label, f"**{label}** — {_EQ[reward]} {what} ({n} seed{'' if n == 1 else 's'})"
+
+
+def _why(case: Any, claim: PaperClaim, p_label: str, s_label: str, table1: tuple[str, dict[str, Any]],
+         main: tuple[str, dict[str, Any]]) -> str:
+    """The settings behind the two labels of ``claim``: the changes from Table 1 of each run that
+    tests it (the main run's beyond those it makes on every case), the main run's reward where it
+    does not test it, and, where it contradicts a negative result, that the offset is not seen."""
+    why = []
+    if p_label in ("agrees", "disagrees"):
+        changed = _setting(case, *table1)[1]
+        why.append("the paper's settings: " + (f"Table 1 with {_changes(case, changed)}" if changed else "Table 1 exactly"))
+    if s_label in ("agrees", "disagrees"):
+        own = _setting(case, *main)[2]
+        why.append(f"`{main[0]}` changes from Table 1 " + (f"for this case {_changes(case, own)}" if own
+                                                           else "only what it changes for every case"))
+    if s_label == "not tested":
+        why.append(f"`{main[0]}` uses {_EQ[_setting(case, *main)[0]]} here (why: `paper/decisions.md`)")
+    if not claim.tracks and s_label == "disagrees":
+        why.append(f"so the paper's offset with {_EQ[claim.reward]} does not appear with these settings"
+                   + ("; the benchmark has no run of Table 1 with this reward here" if p_label == "not tested" else ""))
+    return "; ".join(why) or "—"
+
+
+def _claims_table(df: pd.DataFrame, cfg: dict[str, Any] | None = None, paper: pd.DataFrame | None = None,
+                  paper_cfg: dict[str, Any] | None = None) -> str:
+    """One row per claim of the paper about DDPG (``PAPER_CLAIMS``, negative results included,
+    with the line of the paper's text): the label of a run with the paper's settings (``paper``,
+    nominal metrics of a run of profile ``paper``, ``paper_cfg`` its ``config.json``; None: not
+    run) and of the main run (``df``, ``cfg``), both from ``_judge``, and why (``_why``)."""
+    main, table1 = _run_settings(cfg, "standard"), _run_settings(paper_cfg, "paper")
+    rows = [f"| case | the paper claims (line of its text) | this benchmark, paper's settings (`{table1[0]}` profile) "
+            f"| this benchmark, `{main[0]}` profile | why |", "|---|---|---|---|---|"]
     for case in _paper_cases():
-        title, claim = case.paper
-        best = min(((c, _val(df, case.name, c, "iae_norm")) for c in _classical()),
-                   key=lambda t: (math.isnan(t[1]), t[1]), default=("—", float("nan")))
-        rows.append(f"| {title} | {claim} | {_verdict(df, case)} | {best[0]} {fmt(best[1], 3)} | "
-                    f"{fmt(_val(df, case.name, PAPER_AGENT, 'iae_norm'), 3)} |")
-    return "\n".join(rows) + "\n"
+        for claim in (c for c in PAPER_CLAIMS if c.example == _example(case)):
+            (p_label, p_cell), (s_label, s_cell) = _judge(paper, case, claim, *table1), _judge(df, case, claim, *main)
+            rows.append(f"| {case.paper[0]} (`{case.name}`) | {claim.says} (l. {claim.line}) | {p_cell} | {s_cell} "
+                        f"| {_why(case, claim, p_label, s_label, table1, main)} |")
+    common = changes_from_table1(DDPGConfig(main[0], **main[1]))
+    note = (f"Labels: DDPG (`{PAPER_AGENT}`) tracks when its offset/ε on the fixed evaluation scenario, mean over "
+            f"seeds, is ≤ {HOLD:g}; on the case with a plant change, when every seed learns and recovers and the mean "
+            "times are within the paper's. **agrees**: the run does what the paper reports for that reward — it tracks "
+            "where the paper says DDPG tracks, it does not where the paper reports an offset (a negative result); "
+            "**disagrees**: the opposite, whatever the settings (the why column names them); **not tested**: the run "
+            "uses the other reward on that case. The paper shows responses but gives no numbers except the "
+            f"plant-change times. `{main[0]}` changes from Table 1 for every case: {_changes(None, common) or 'nothing'}; "
+            "which reward each profile uses per case: `controllers/ddpg/config.py`; why: `paper/decisions.md`.")
+    return "\n".join(rows) + "\n\n" + note + "\n"
 
 
 def _held(everything: pd.DataFrame, families: tuple[str, ...], ctrls: list[str]) -> str:
@@ -331,6 +483,10 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
     df = everything[everything.scenario == "nominal"]
     cfg = read_json(run_dir / "config.json")
     recs = [r for r in load_records(run_dir) if r["cell"].get("scenario", "nominal") == "nominal"]
+    paper_df = paper_cfg = None
+    if paper_run is not None:
+        paper_df = with_scenario(pd.read_csv(Path(paper_run) / "metrics.csv"))
+        paper_df, paper_cfg = paper_df[paper_df.scenario == "nominal"], read_json(Path(paper_run) / "config.json")
     out.mkdir(parents=True, exist_ok=True)
     figures = _figures_link(run_dir, out)
     lines = [
@@ -341,9 +497,7 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
         f"({cfg.get('profile_description', '')}). Do not edit by hand: rerun the command.", "",
         "Plant equations as corrected in SPEC §1 (paper machine in the journal's discrete form; distillation "
         "inputs labelled L, V; heating-coil quadratic coefficient −3.2681e−4 instead of the seed's −0.3681e−4).", "",
-        "## The paper's claims next to ours", "", _claims_table(df), "",
-        "The paper gives figures but no numbers for cases 1–3; 'reproduced' means the DDPG policy holds every "
-        "setpoint of the fixed evaluation scenario within 2ε on average over seeds.", "",
+        "## The paper's claims next to ours", "", _claims_table(df, cfg, paper_df, paper_cfg), "",
     ]
     if paper_run is not None:
         lines += _paper_settings_section(Path(paper_run), out)
