@@ -91,6 +91,9 @@ class LinearMPC(MPCController):
                            -np.ones(self._m), np.ones(self._m), verbose=False, eps_abs=cfg.eps_abs,
                            eps_rel=cfg.eps_rel, polishing=cfg.polishing, warm_starting=True,
                            max_iter=int(cfg.max_iter), check_termination=int(cfg.check_termination))
+        self._rho0 = float(self._solver.settings.rho)   # the step size the set-up starts from (reset())
+        self._zeros_x, self._zeros_y = np.zeros(self._n), np.zeros(self._m)
+        self._solver_used = False
         # shift maps for the warm start: block k takes block min(k+1, N−1)
         blocks = np.minimum(np.arange(N) + 1, N - 1)
         self._shift = (blocks[:, None] * nu + np.arange(nu)).ravel()
@@ -124,6 +127,20 @@ class LinearMPC(MPCController):
         return SteadyStateTarget.linear(design.model, design.u_min, design.u_max, design.Q)
 
     def _reset_solver_state(self) -> None:
+        """Forget the warm start, the bounds last sent and what OSQP carries from one solve to the
+        next: its step size rho (adapted during the solves, ``adaptive_rho``; the factorisation
+        follows it) and its iterates (where a solve that is given no warm start begins, with
+        ``warm_starting``).  No update of the QP's data clears those; kept, they made a run depend
+        on what the controller had run before (plant_change/change-gain-3: iae_norm 17.27540 run
+        alone, 17.27692 after the case's nominal run; mimo/setpoints-hard 13.8401681 against
+        13.8401680).  After a solve, rho goes back to the value the set-up starts from (OSQP
+        refactorises for it) and the iterates to zero, as a set-up leaves them: a reset controller
+        then solves bit for bit as a freshly prepared one (≈ 10–20 µs per reset; a new set-up on
+        the same data gives the same bits too, ≈ 0.1 ms)."""
+        if self._solver_used:
+            self._solver.update_settings(rho=self._rho0)
+            self._solver.warm_start(x=self._zeros_x, y=self._zeros_y)
+            self._solver_used = False
         self._z_prev: np.ndarray | None = None   # last plan, absolute inputs (N·nu)
         self._y_prev: np.ndarray | None = None   # its duals
         self._bounds_key: Any = None             # what the bounds l, u last sent to OSQP were made of
@@ -169,6 +186,7 @@ class LinearMPC(MPCController):
         z_prev = self._z_prev
         if z_prev is not None:
             solver.warm_start(x=z_prev[self._shift] - us_t, y=self._y_prev[self._shift_y])
+        self._solver_used = True
         res = solver.solve(raise_error=False)
         if res.info.status_val not in _OK:
             self._answer = None
