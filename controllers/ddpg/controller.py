@@ -94,6 +94,8 @@ class DDPGController(Controller):
         self.agent: DDPGAgent | None = None
         self.policy = None
         self.train_info: dict[str, Any] = {}
+        #: the prepared agent's state an online run starts from (taken at the first reset())
+        self._prepared_state: dict[str, Any] | None = None
 
     # --- design procedure -------------------------------------------------------------------
     def prepare(self, progress: bool = False) -> dict[str, Any]:
@@ -175,11 +177,20 @@ class DDPGController(Controller):
 
     # --- closed loop ------------------------------------------------------------------------
     def reset(self) -> None:
+        """Clear the run state.  An online run changes the agent (weights, Adam moments, replay
+        memory, random streams): the first reset after ``prepare()`` keeps the prepared agent's
+        state and every later one puts it back, so each run starts from the agent ``prepare()``
+        made, whatever ran before (without it a second run of a short plant change differed from
+        its first from step 0)."""
         if self.agent is None:
             raise RuntimeError("DDPGController.prepare() must run before reset()/act()")
         cfg = self.config
         self._pending: Measurement | None = None
         if self.online:
+            if self._prepared_state is None:
+                self._prepared_state = self._agent_state()
+            else:
+                self._restore_agent(self._prepared_state)
             self.switch = LearningSwitch(self.case.eps, cfg.switch_window, cfg.switch_off, cfg.switch_on,
                                          cfg.switch_min_steps, enabled=cfg.learning_switch,
                                          statistic=cfg.switch_statistic, persist_on=cfg.switch_persist_on,
@@ -205,6 +216,21 @@ class DDPGController(Controller):
             self._online_stored = 0
             self._stored_at_relearn: int | None = None   # transitions stored when re-learning began
             self._learn_s = 0.0
+
+    def _agent_state(self) -> dict[str, Any]:
+        """What an online run changes in the agent: learner and replay memory (copies, from
+        ``DDPGAgent.state_dict``), the update count, noise, and both random streams."""
+        agent = self.agent
+        return {"agent": agent.state_dict(), "torch_gen": agent.torch_gen.get_state(),
+                "rng": copy.deepcopy(agent.rng)}
+
+    def _restore_agent(self, state: dict[str, Any]) -> None:
+        agent = self.agent
+        agent.load_state_dict(state["agent"])          # copies into the agent's own tensors
+        agent.torch_gen.set_state(state["torch_gen"])  # shared with the replay memory
+        agent.rng = copy.deepcopy(state["rng"])
+        agent.noise.rng = agent.rng
+        self.policy = agent.refresh_policy(self.policy)
 
     def act(self, m: Measurement) -> np.ndarray:
         check_measurement(m, self.plant.ny, self.plant.nd if self.scaling.nd else None)
