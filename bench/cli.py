@@ -1,4 +1,4 @@
-"""Command line: ``python -m bench {run,perf,check,report,paper}`` (SPEC §6).
+"""Command line: ``python -m bench {run,plan,perf,check,report,paper,scenarios}`` (SPEC §6).
 
 Exit status: 0 success, 1 a check failed (or cells failed), 2 bad usage (one-line message)."""
 from __future__ import annotations
@@ -34,20 +34,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run cells (case × controller × seed) into a run folder",
                        description="Run the benchmark, or part of it, into a run folder; resumes: finished "
                                    "cells in --out are skipped. Writes metrics.csv, summary.md, figures/.")
-    r.add_argument("--all", action="store_true", help="every controller on every case (= --suite nominal)")
-    r.add_argument("--suite", choices=["nominal", "stress", "drl", "all"], default=None,
-                   help="nominal: every controller on every case; stress: the same on every scenario of "
-                        "`python -m bench scenarios`; drl: the modern DRL rows; all: everything")
-    r.add_argument("--scenario", action="append", metavar="NAME",
-                   help="a scenario to run, e.g. siso/mismatch-gain-1.3 (repeatable; its case's nominal cell "
-                        "runs too)")
-    r.add_argument("--case", action="append", choices=cases, metavar="CASE",
-                   help=f"case to run (repeatable): {', '.join(cases)}")
-    r.add_argument("--controller", action="append", metavar="CTRL",
-                   help=f"controller to run (repeatable): {', '.join(ctrls)}, or module:Class of your own "
-                        "controllers.base.Controller subclass")
-    r.add_argument("--profile", default="standard", choices=sorted(PROFILES), help="budget profile (default standard)")
-    r.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default: the profile's)")
+    _selection_args(r, cases, ctrls)
     r.add_argument("--out", default=None, help="run folder (default results/<profile>)")
     r.add_argument("--jobs", type=int, default=None, help="worker processes (default: the cores available)")
     r.add_argument("--budget-scale", type=float, default=None, metavar="K",
@@ -57,6 +44,17 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--address", default=None, help="Ray cluster address (e.g. HOST:6379 after `ray start --head`)")
     r.add_argument("--no-report", action="store_true", help="skip summary.md and figures")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    pl = sub.add_parser("plan", help="list the cells a run would plan, their seeds and estimated CPU-hours",
+                        description="The cells `run` would plan for the same selection (nothing runs), per "
+                                    "controller: split, seeds, cells and the core-hours they are expected to take, "
+                                    "estimated from the cell records of a finished run (--costs-from).")
+    _selection_args(pl, cases, ctrls)
+    pl.add_argument("--costs-from", default=os.path.join("results", "reference"), metavar="RUN_DIR",
+                    help="run folder whose cell records give the times (default results/reference)")
+    pl.add_argument("--cores", type=int, action="append", metavar="N",
+                    help="also give the wall time on N cores, by arithmetic (repeatable; default 2 and this machine's)")
+    pl.add_argument("--cells", action="store_true", help="list every planned cell id with its estimate")
 
     pf = sub.add_parser("perf", help="action time of every controller and DDPG update throughput",
                         description="Time act() of every controller on every case (as in the runner, one at a "
@@ -92,6 +90,51 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _selection_args(r: argparse.ArgumentParser, cases: tuple[str, ...], ctrls: tuple[str, ...]) -> None:
+    """What ``run`` and ``plan`` select: suite, scenarios, cases, controllers, profile, seeds."""
+    r.add_argument("--all", action="store_true", help="every controller on every case (= --suite nominal)")
+    r.add_argument("--suite", choices=["nominal", "stress", "drl", "all"], default=None,
+                   help="nominal: every controller on every case; stress: the same on every scenario of "
+                        "`python -m bench scenarios`; drl: the modern DRL rows; all: everything")
+    r.add_argument("--scenario", action="append", metavar="NAME",
+                   help="a scenario to run, e.g. siso/mismatch-gain-1.3 (repeatable; its case's nominal cell "
+                        "runs too)")
+    r.add_argument("--case", action="append", choices=cases, metavar="CASE",
+                   help=f"case to run (repeatable): {', '.join(cases)}")
+    r.add_argument("--controller", action="append", metavar="CTRL",
+                   help=f"controller to run (repeatable): {', '.join(ctrls)}, or module:Class of your own "
+                        "controllers.base.Controller subclass")
+    r.add_argument("--profile", default="standard", choices=sorted(PROFILES),
+                   help="budget profile (default standard); reference: the standard budgets on the sealed test "
+                        "seeds (bench/protocol.py)")
+    r.add_argument("--seeds", type=int, default=None,
+                   help="the first N seeds of the profile's split for every controller: development 0..N-1 "
+                        "(N ≤ 10), test 100..100+N-1 (default: the profile's count per controller)")
+
+
+def _check_selection(a: argparse.Namespace) -> dict[str, Any]:
+    """The selection of ``run``/``plan`` as ``plan_cells`` keywords (``UsageError`` for bad usage)."""
+    if not a.all and not a.suite and not a.case and not a.controller and not a.scenario:
+        raise UsageError("say what to run: --all, --suite, or --case/--controller/--scenario (repeatable)")
+    if a.all and a.suite not in (None, "nominal"):
+        raise UsageError(f"--all is --suite nominal; it cannot be combined with --suite {a.suite}")
+    if a.seeds is not None and a.seeds < 1:
+        raise UsageError(f"--seeds must be ≥ 1, got {a.seeds}")
+    _resolve_controllers(a.controller)
+    everything = a.all or (a.suite and not a.case and not a.controller)
+    return dict(cases=None if everything else a.case, controllers=None if everything else a.controller,
+                seeds=a.seeds, scenarios=a.scenario, suite=a.suite or "nominal")
+
+
+def _check_split(run_dir: Path) -> None:
+    """Refuse a folder whose cells mix the protocol's splits (a report must say which one it is)."""
+    from .experiment import folder_split
+    held = folder_split(run_dir)
+    if held == "mixed":
+        raise UsageError(f"{run_dir} holds cells of both the development and the test split (or seeds of no split); "
+                         "report each split from its own run folder (bench/protocol.py)")
+
+
 def _run_folder(path: str) -> Path:
     from .experiment import is_run_folder
     p = Path(path)
@@ -102,25 +145,16 @@ def _run_folder(path: str) -> Path:
 
 def cmd_run(a: argparse.Namespace) -> int:
     from .experiment import run_benchmark
-    if not a.all and not a.suite and not a.case and not a.controller and not a.scenario:
-        raise UsageError("say what to run: --all, --suite, or --case/--controller/--scenario (repeatable)")
-    if a.all and a.suite not in (None, "nominal"):
-        raise UsageError(f"--all is --suite nominal; it cannot be combined with --suite {a.suite}")
+    selection = _check_selection(a)
     if a.jobs is not None and a.jobs < 1:
         raise UsageError(f"--jobs must be ≥ 1, got {a.jobs}")
-    if a.seeds is not None and a.seeds < 1:
-        raise UsageError(f"--seeds must be ≥ 1, got {a.seeds}")
     if a.out is not None and not a.out.strip():
         raise UsageError("--out must name a folder, got an empty string")
     if a.budget_scale is not None and not (math.isfinite(a.budget_scale) and 0 < a.budget_scale <= 1000):
         raise UsageError(f"--budget-scale must be a number in (0, 1000], got {a.budget_scale}")
     out = a.out or os.path.join("results", a.profile)
-    _resolve_controllers(a.controller)
     try:
-        everything = a.all or (a.suite and not a.case and not a.controller)
-        res = run_benchmark(a.profile, out, cases=None if everything else a.case,
-                            controllers=None if everything else a.controller, seeds=a.seeds, jobs=a.jobs,
-                            progress=not a.quiet, scenarios=a.scenario, suite=a.suite or "nominal",
+        res = run_benchmark(a.profile, out, **selection, jobs=a.jobs, progress=not a.quiet,
                             executor=a.executor, address=a.address,
                             overrides={"budget_scale": a.budget_scale} if a.budget_scale is not None else None)
     except ValueError as exc:   # RunFolderError, or a selection that plans no cells
@@ -169,9 +203,56 @@ def _report(run_dir: Path) -> None:
     write_summary(run_dir)
 
 
+def cmd_plan(a: argparse.Namespace) -> int:
+    from .experiment import estimate_cost, is_run_folder, plan_cells
+    from .profiles import controller_entry, controller_role, get_profile
+    from .protocol import format_seeds, split_label
+    selection = _check_selection(a)
+    for n in a.cores or []:
+        if n < 1:
+            raise UsageError(f"--cores must be ≥ 1, got {n}")
+    profile = get_profile(a.profile)
+    try:
+        cells = plan_cells(profile, **selection)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if not is_run_folder(a.costs_from):
+        raise UsageError(f"--costs-from {a.costs_from} is not a run folder (expected config.json and cells/)")
+    est = estimate_cost(cells, a.costs_from)
+    est["role"] = [controller_role(c) for c in est.controller]
+    est["family"] = [controller_entry(c).target.rpartition(":")[2] for c in est.controller]
+    print(f"profile {profile.name} ({split_label(profile.split)} split, budgets of {profile.budget_profile}): "
+          f"{len(cells)} cells; times from {a.costs_from}")
+    if a.cells:
+        for r in est.itertuples():
+            where = r.case if r.scenario == "nominal" else f"{r.case}@{r.scenario}"
+            print(f"  {where}__{r.controller}__seed{r.seed}  {r.core_s:9.1f} core-s  ({r.basis}; {r.cpu or '—'})")
+    from .profiles import controller_names, ordered
+    rows = []
+    for ctrl in ordered(est.controller, controller_names()):
+        g = est[est.controller == ctrl]
+        rows.append((ctrl, g.role.iloc[0], g.family.iloc[0], format_seeds(g.seed), len(g), g.core_s.sum() / 3600,
+                     ", ".join(sorted(set(x for c in g.cpu for x in c.split("/") if x))) or "—",
+                     int((g.basis == "none").sum())))
+    w = max([len("controller")] + [len(r[0]) for r in rows])
+    print(f"  {'controller':<{w}}  {'role':<11}  {'family':<14}  {'seeds':<8}  {'cells':>5}  {'core-h':>7}  times from")
+    for ctrl, role, fam, seeds, n, h, cpu, none in rows:
+        extra = f" ({none} cells without an estimate)" if none else ""
+        print(f"  {ctrl:<{w}}  {role:<11}  {fam:<14}  {seeds:<8}  {n:>5}  {h:7.2f}  {cpu}{extra}")
+    for key, title in (("role", "per role"), ("family", "per family (controller class)")):
+        parts = [f"{k} {g.core_s.sum() / 3600:.2f}" for k, g in est.groupby(key, sort=False)]
+        print(f"  {title}: " + ", ".join(parts) + " core-h")
+    total = est.core_s.sum()
+    print(f"  total: {total / 3600:.2f} core-h ({int(est.basis.eq('none').sum())} cells without an estimate)")
+    for n in a.cores or sorted({2, os.cpu_count() or 2}):
+        print(f"  on {n} cores: ≥ {total / 3600 / n:.2f} h wall (the core-hours / {n}, every core busy)")
+    return 0
+
+
 def cmd_report(a: argparse.Namespace) -> int:
     from .experiment import missing_cells
     run_dir = _run_folder(a.run_dir)
+    _check_split(run_dir)
     _report(run_dir)
     missing, _ = missing_cells(run_dir)
     note = f"; {len(missing)} planned cells not finished (see summary.md)" if missing else ""
@@ -324,6 +405,7 @@ def cmd_paper(a: argparse.Namespace) -> int:
     change_run = _run_folder(a.change_run) if a.change_run else None
     for folder in (run_dir, paper_run, change_run):
         if folder is not None:
+            _check_split(folder)
             _refresh_metrics(folder)
     path = write_paper_report(run_dir, Path(a.out), paper_run=paper_run, change_run=change_run)
     print(f"wrote {path}")
@@ -340,7 +422,7 @@ def cmd_scenarios(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"scenarios": cmd_scenarios, "run": cmd_run, "perf": cmd_perf, "check": cmd_check, "report": cmd_report, "paper": cmd_paper}
+COMMANDS = {"scenarios": cmd_scenarios, "run": cmd_run, "plan": cmd_plan, "perf": cmd_perf, "check": cmd_check, "report": cmd_report, "paper": cmd_paper}
 
 
 def main(argv: list[str] | None = None) -> int:

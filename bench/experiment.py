@@ -25,9 +25,10 @@ from .io import atomic_write_json, atomic_write_text, read_json, to_jsonable
 from .runfolder import (RunFolderError, clean_temporaries, locked, record_path, scan_cells, set_aside, sha256_file,
                         trajectory_path)
 from .profiles import Profile, case_names, controller_entry, controllers_for_case, get_profile
+from .protocol import seeds_split, split_label
 
 __all__ = ["Cell", "plan_cells", "run_cell", "run_benchmark", "collect_metrics", "RunFolderError",
-           "METRIC_COLUMNS"]
+           "METRIC_COLUMNS", "folder_split", "estimate_cost"]
 
 METRIC_COLUMNS = ["case", "scenario", "controller", "seed", "metric", "value"]
 NOMINAL = "nominal"
@@ -74,14 +75,17 @@ def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers
     """The cells of a selection: the registered cases (or ``cases``) × the suite's controllers that
     apply to each (or ``controllers``: registered names or ``module:Class``) × seeds × the suite's
     scenarios (or ``scenarios``: full names such as ``siso/mismatch-gain-1.3``, each with its
-    case's nominal cell, the reference of the relative metrics).  Repeated names count once."""
+    case's nominal cell, the reference of the relative metrics).  Repeated names count once.
+
+    Seeds: the first ones of the profile's split (:mod:`bench.protocol`), as many per controller
+    as :meth:`Profile.seed_count` gives (the reference profile: 10 or 5 by registry role), or
+    ``seeds`` for every controller."""
     import plants
     from plants.scenarios import make_world, parse_scenario, scenario_names
     from controllers.registry import REGISTRY
     known = case_names()
-    n = profile.seeds if seeds is None else seeds
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"--seeds must be an integer ≥ 1, got {n!r}")
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
+        raise ValueError(f"--seeds must be an integer ≥ 1, got {seeds!r}")
     wanted = None if not controllers else [controller_entry(c).name for c in dict.fromkeys(controllers)]
     chosen: dict[str, list[str]] | None = None
     if scenarios:
@@ -114,7 +118,8 @@ def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers
                 tags = [s.split("/", 1)[1] for s in scenario_names(case)]
             else:
                 tags = [NOMINAL]
-            cells.extend(Cell(case, ctrl, s, tag) for ctrl in names for s in range(n) for tag in tags)
+            cells.extend(Cell(case, ctrl, s, tag) for ctrl in names for s in profile.seeds_for(ctrl, seeds)
+                         for tag in tags)
     cells = list(dict.fromkeys(cells))
     if not cells:
         raise ValueError("no cells to run for that selection (a pretrained variant runs only on cases that name "
@@ -339,6 +344,10 @@ def _check_folder(out: Path, profile: Profile) -> None:
         if cfg.get("overrides", {}) != profile.overrides:
             raise RunFolderError(f"{out} holds a run with overrides {cfg.get('overrides', {})}; use another --out for "
                                  f"{profile.overrides or 'none'}")
+        held = folder_split(out)
+        if held not in ("empty", profile.split):
+            raise RunFolderError(f"{out} holds cells of the {split_label(held)} split; a run of profile {profile.name!r} "
+                                 f"({split_label(profile.split)} split) may not add to it — use another --out")
     elif out.is_dir() and any(out.iterdir()):
         raise RunFolderError(f"--out {out} is a non-empty folder that is not a run folder (no config.json)")
 
@@ -385,8 +394,12 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     cfg["cells"] = sorted(known | {(c.case, c.controller, c.seed) + ((c.scenario,) if c.scenario != NOMINAL else ())
                                    for c in cells})
     external = {**cfg.get("external_controllers", {}), **external_controllers(cells)}
+    seeds: dict[str, set[int]] = {}
+    for c in cfg["cells"]:
+        seeds.setdefault(c[1], set()).add(int(c[2]))
     cfg.update(profile=profile.name, profile_description=profile.description, controller_config=profile.config,
-               overrides=profile.overrides,
+               overrides=profile.overrides, split=profile.split, budgets=profile.budget_profile,
+               seeds={k: sorted(v) for k, v in seeds.items()},
                external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
                versions=_versions(), code_version=_code_version())
     atomic_write_json(cfg_path, cfg)
@@ -524,6 +537,78 @@ def run_config(out: str | Path) -> dict[str, Any]:
     return read_json(p) if p.is_file() else {}
 
 
+def folder_split(out: str | Path) -> str:
+    """The split of what a run folder holds — its config.json's planned cells (:func:`bench.protocol.config_split`)
+    and the seeds of the records in ``cells/``: ``"dev"``, ``"test"``, ``"mixed"``, ``"none"`` (seeds of
+    no split) or ``"empty"``."""
+    import re
+    cfg = run_config(out)
+    seeds = {int(c[2]) for c in cfg.get("cells") or []}
+    d = Path(out) / "cells"
+    if d.is_dir():
+        seeds |= {int(m.group(1)) for p in d.glob("*.json") if (m := re.search(r"__seed(\d+)$", p.stem))}
+    if not seeds and "split" not in cfg:
+        return "empty"
+    return seeds_split(seeds, cfg.get("split"))
+
+
 def is_run_folder(path: str | Path) -> bool:
     p = Path(path)
     return p.is_dir() and (p / "config.json").is_file() and (p / "cells").is_dir()
+
+
+def _source_costs(costs_from: str | Path) -> dict[tuple[str, str, str], list[tuple[float, float, str]]]:
+    """``{(case, controller, scenario): [(prepare_s, wall_s, cpu), …]}`` of a run folder's finished
+    cells (one entry per seed)."""
+    out: dict[tuple[str, str, str], list[tuple[float, float, str]]] = {}
+    for st in scan_cells(costs_from, verify=False).values():   # the records' times; trajectories not needed
+        if st.record is None or not isinstance(st.record.get("metrics"), dict):
+            continue
+        rec = st.record
+        c = rec["cell"]
+        prep = rec.get("metrics", {}).get("prepare_s")
+        out.setdefault((c["case"], c["controller"], c.get("scenario", NOMINAL)), []).append(
+            (float(prep) if prep is not None else float("nan"), float(rec.get("wall_s", float("nan"))),
+             str(rec.get("cpu", "unknown"))))
+    return out
+
+
+def estimate_cost(cells: list[Cell], costs_from: str | Path) -> pd.DataFrame:
+    """What ``cells`` are expected to cost in core-seconds, from the records of a finished run
+    (``costs_from``, e.g. ``results/reference``; its cells hold ``prepare_s`` — the design or
+    training, once per task — and ``wall_s`` — the closed-loop run).  The cells are grouped into
+    tasks as a run groups them (:func:`_tasks`: one design per (case, controller, seed), a
+    controller that learns online on a case with plant changes prepared per cell); a task costs
+    its first cell's preparation plus every cell's run, each the mean over the source's seeds of
+    the same (case, controller, scenario) — or, for a scenario the source did not run, of the
+    source's cells of that case and controller (``basis`` says which; ``"none"``: no estimate).
+    Workers run one thread each, so the wall seconds of a cell are the core-seconds it holds.
+
+    Columns: case, scenario, controller, seed, prepare_s, run_s, core_s, basis, cpu."""
+    src = _source_costs(costs_from)
+    by_pair: dict[tuple[str, str], list[tuple[str, list]]] = {}
+    for (case, ctrl, scen), v in src.items():
+        by_pair.setdefault((case, ctrl), []).append((scen, v))
+
+    def lookup(cell: Cell, first: bool) -> tuple[float, float, str, str]:
+        key = (cell.case, cell.controller, cell.scenario)
+        if key in src:
+            v, basis = src[key], "same cell"
+        elif (cell.case, cell.controller) in by_pair:
+            v, basis = [x for _, vs in by_pair[(cell.case, cell.controller)] for x in vs], "case mean"
+        else:
+            return float("nan"), float("nan"), "none", ""
+        # the task's first cell prepares the design: a nominal cell what the source's nominal cells
+        # prepared, a cell of its own task (online learning on plant changes) what that cell did
+        prep = float(np.nanmean([p for p, _, _ in v])) if first else 0.0
+        run = float(np.nanmean([w for _, w, _ in v]))
+        cpus = sorted({c for _, _, c in v})
+        return prep, run, basis, "/".join(cpus)
+
+    rows = []
+    for task in _tasks(list(cells)):
+        for i, cell in enumerate(task):
+            prep, run, basis, cpu = lookup(cell, i == 0)
+            rows.append((cell.case, cell.scenario, cell.controller, cell.seed, prep, run, prep + run, basis, cpu))
+    return pd.DataFrame(rows, columns=["case", "scenario", "controller", "seed", "prepare_s", "run_s", "core_s",
+                                       "basis", "cpu"])

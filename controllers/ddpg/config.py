@@ -19,7 +19,8 @@ from typing import Any
 
 from ..base import check_field_types
 
-__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "BOOKKEEPING", "PRECISIONS", "VARIANTS", "changes_from_table1"]
+__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "PROFILE_ALIASES", "BOOKKEEPING", "PRECISIONS", "VARIANTS",
+           "changes_from_table1"]
 
 #: the matrix-product precisions of the update: "fp32"; "bf16" = the nine products in bfloat16
 #: (operands rounded to bf16, the CPU's bf16 matrix units, products rounded to bf16), everything
@@ -42,7 +43,7 @@ class DDPGConfig:
     """
 
     # --- selection ---------------------------------------------------------------------------
-    profile: str = "paper"            # "paper" (Table 1) | "standard" | "quick"; see PROFILES
+    profile: str = "paper"            # "paper" (Table 1) | "standard" | "quick"; see PROFILES ("reference": standard's)
     seed: int = 0                     # seeds torch.Generator and numpy Generator (ours)
     variant: str = "online"           # cases with plant changes: "online" (from scratch) | "pretrained"
                                       #   (first trained offline on the case's ``pretrain_case``)
@@ -168,15 +169,16 @@ class DDPGConfig:
     validate_seed: int = 777          # diagnostics: the held-out episodes' seed (paper/decisions.md, "Procedure")
 
     def __init__(self, profile: str = "paper", **overrides: Any) -> None:
-        if profile not in PROFILES:
-            raise ValueError(f"unknown DDPG profile {profile!r}; allowed: {sorted(PROFILES)}")
+        table = PROFILE_ALIASES.get(profile, profile)
+        if table not in PROFILES:
+            raise ValueError(f"unknown DDPG profile {profile!r}; allowed: {sorted(PROFILES) + sorted(PROFILE_ALIASES)}")
         names = {f.name for f in dataclasses.fields(self)}
         unknown = set(overrides) - names
         if unknown:
             raise ValueError(f"unknown DDPG option(s) {sorted(unknown)}; allowed: {sorted(names)}")
         for f in dataclasses.fields(self):
             setattr(self, f.name, f.default if f.default is not dataclasses.MISSING else f.default_factory())  # type: ignore[misc]
-        for k, v in PROFILES[profile].items():
+        for k, v in PROFILES[table].items():
             setattr(self, k, v)
         for k, v in overrides.items():
             setattr(self, k, v)
@@ -193,13 +195,14 @@ class DDPGConfig:
         then ``overrides``, which always win.  Pure: reads only its arguments and the profile
         tables."""
         name = case if isinstance(case, str) else case.name
-        values = dict(CASE_PROFILES.get(profile, {}).get(name, {}))
+        table = PROFILE_ALIASES.get(profile, profile)
+        values = dict(CASE_PROFILES.get(table, {}).get(name, {}))
         per_variant = values.pop("variants", {})
         unknown = set(per_variant) - set(VARIANTS)
         if unknown:
             raise ValueError(f"CASE_PROFILES[{profile!r}][{name!r}]['variants']: unknown variant(s) {sorted(unknown)}; "
                              f"allowed: {list(VARIANTS)}")
-        variant = overrides.get("variant", values.get("variant", PROFILES.get(profile, {}).get("variant", cls.variant)))
+        variant = overrides.get("variant", values.get("variant", PROFILES.get(table, {}).get("variant", cls.variant)))
         return cls(profile, **{**values, **per_variant.get(variant, {}), **overrides})
 
 
@@ -337,6 +340,10 @@ PROFILES: dict[str, dict[str, Any]] = {
         "online_warmup_steps": 50,
     },
 }
+
+#: Profile names that use another profile's tables: the bench's ``reference`` profile is the
+#: standard one on the sealed test seeds (``bench/profiles.py``, ``bench/protocol.py``).
+PROFILE_ALIASES: dict[str, str] = {"reference": "standard"}
 
 #: Per-case values of a profile on top of ``PROFILES`` (tuning data keyed by case name; a case not
 #: listed gets the profile's defaults).  ``DDPGConfig.for_case`` applies them; explicit overrides

@@ -60,7 +60,7 @@ from typing import Any
 
 from ..base import check_field_types
 
-__all__ = ["SB3Config", "BUDGETS", "DEFAULT_NOISE", "SB3_DEFAULT_NET_ARCH", "algorithm_class", "changes_from_sb3_defaults"]
+__all__ = ["SB3Config", "BUDGETS", "PROFILE_ALIASES", "DEFAULT_NOISE", "SB3_DEFAULT_NET_ARCH", "algorithm_class", "changes_from_sb3_defaults"]
 
 #: environment steps of training per profile and case (× ``budget_scale``); a case not listed
 #: gets the profile's ``"*"`` entry.  Why these numbers: the module docstring.
@@ -69,6 +69,10 @@ BUDGETS: dict[str, dict[str, int]] = {
     "standard": {"siso": 20_000, "mimo": 12_000, "hvac": 12_000, "*": 12_000},
     "paper": {"siso": 20_000, "mimo": 12_000, "hvac": 12_000, "*": 12_000},
 }
+
+#: profile names that use another profile's budgets: the bench's ``reference`` profile is the
+#: standard one on the sealed test seeds (``bench/profiles.py``, ``bench/protocol.py``)
+PROFILE_ALIASES: dict[str, str] = {"reference": "standard"}
 
 #: the Gaussian action-noise σ (normalised units) per algorithm when ``action_noise_sigma`` is None
 DEFAULT_NOISE: dict[str, float] = {"TD3": 0.1, "DDPG": 0.1}
@@ -128,7 +132,7 @@ class SB3Config:
     """Options of an SB3 controller (units in brackets)."""
 
     algo: str = "TD3"                 # any SB3 algorithm with Box actions: TD3, SAC, DDPG, PPO, A2C (case-insensitive)
-    profile: str = "standard"         # "quick" | "standard" | "paper": the budget table (BUDGETS)
+    profile: str = "standard"         # "quick" | "standard" | "paper": the budget table (BUDGETS); "reference": standard's
     seed: int = 0                     # SB3's seed (torch, numpy, the environment's episodes, action noise)
     train_steps: int | None = None    # env steps of training; None → BUDGETS[profile][case]; × budget_scale
     budget_scale: float = 1.0         # multiplies the step budget (bench --budget-scale K)
@@ -150,8 +154,8 @@ class SB3Config:
             self.net_arch = tuple(self.net_arch)
         check_field_types(self)
         self.algo = algorithm_class(self.algo).__name__
-        if self.profile not in BUDGETS:
-            raise ValueError(f"unknown SB3 profile {self.profile!r}; allowed: {sorted(BUDGETS)}")
+        if PROFILE_ALIASES.get(self.profile, self.profile) not in BUDGETS:
+            raise ValueError(f"unknown SB3 profile {self.profile!r}; allowed: {sorted(BUDGETS) + sorted(PROFILE_ALIASES)}")
         if self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         for k in ("train_steps", "episode_steps", "hold_steps"):
@@ -186,7 +190,7 @@ class SB3Config:
 
     def steps_for(self, case: str) -> int:
         """Training env steps on ``case``: ``train_steps`` or the profile's budget, × ``budget_scale``."""
-        table = BUDGETS[self.profile]
+        table = BUDGETS[PROFILE_ALIASES.get(self.profile, self.profile)]
         base = self.train_steps if self.train_steps is not None else table.get(case, table["*"])
         return max(1, int(round(base * self.budget_scale)))
 

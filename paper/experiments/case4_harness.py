@@ -3,21 +3,18 @@
 python harness.py TAG --sp 4 --change gain=0.5 --seeds 0 1 --variant online [--opt key=value ...]
 python harness.py TAG --tuning-set --seeds 0 1 2 [--pairs 0 1 2] [--opt ...]   # the documented set
 Appends one JSON line per run to results/case4/results.jsonl (folder: $CASE4_OUT).
-Summary per tag: case4_summary.py TAG ...  (paper/decisions.md "Case 4")."""
+Summary per tag: case4_summary.py TAG ...  (paper/decisions.md "Case 4").
+Protocol (bench/protocol.py): seeds 0–9 only, and never the evaluation scenario (setpoint 2, gain × 2
+at t = 3000 s); either exits 2 with one line before anything runs."""
 from __future__ import annotations
 
 import argparse, dataclasses, json, os, sys, time
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2]))
 import numpy as np
 
-import plants
-from plants.cases import PlantChange, segments_from
-from controllers import make_controller
-from bench.runner import run_closed_loop
-from bench.metrics import compute_metrics
+from bench import protocol
 
-HERE = os.environ.get("CASE4_OUT", os.path.join("results", "case4"))
-os.makedirs(HERE, exist_ok=True)
+HERE = os.environ.get("CASE4_OUT", os.path.join("results", "case4"))   # made when a run starts
 
 
 #: the tuning set of plant changes (setpoint, change), none of them the evaluation scenario
@@ -27,6 +24,8 @@ TUNING_SET = ((3.0, "gain=2.5"), (5.0, "gain=0.5"), (4.0, "pole=0.7"), (6.0, "ga
 
 
 def scenario(sp: float, change: dict, seed: int, n: int = 6000, t_change: int = 3000):
+    import plants
+    from plants.cases import PlantChange, segments_from
     case = plants.make_case("plant_change", seed=seed)
     return dataclasses.replace(case, segments=segments_from([[sp]], n), d=np.zeros((n + 1, 0)),
                                events=(PlantChange(t_change, **change),))
@@ -56,6 +55,9 @@ def noise_free_offset(ctrl, plant, y0, sp, steps=300):
 
 
 def run(tag, sp, change_s, seed, variant, opts):
+    from controllers import make_controller
+    from bench.runner import run_closed_loop
+    from bench.metrics import compute_metrics
     change = parse_change(change_s)
     case = scenario(sp, change, seed)
     kw = dict(profile="standard", seed=seed, variant=variant, **opts)
@@ -115,12 +117,15 @@ if __name__ == "__main__":
     ap.add_argument("--tuning-set", action="store_true", help="the TUNING_SET pairs instead of --sp × --change")
     ap.add_argument("--pairs", type=int, nargs="+", default=None, help="with --tuning-set: these pairs only")
     a = ap.parse_args()
-    os.makedirs(os.path.join(HERE, "traj"), exist_ok=True)
-    opts = dict(parse_opt(s) for s in a.opt)
     if a.tuning_set:
         pairs = [TUNING_SET[i] for i in (a.pairs if a.pairs is not None else range(len(TUNING_SET)))]
     else:
         pairs = [(sp, ch) for sp in a.sp for ch in a.change]
+    # development seeds only, and no pair that rebuilds the evaluation scenario (bench/protocol.py)
+    protocol.guard(seeds=a.seeds)
+    protocol.guard(case=[scenario(sp, parse_change(ch), 0) for sp, ch in pairs])
+    os.makedirs(os.path.join(HERE, "traj"), exist_ok=True)
+    opts = dict(parse_opt(s) for s in a.opt)
     for sp, ch in pairs:
         for seed in a.seeds:
             run(a.tag, sp, ch, seed, a.variant, opts)

@@ -1,4 +1,5 @@
-"""Recovered runs and mean t_learn / t_recover per tag of case4_harness.py's results."""
+"""Recovered runs and mean t_learn / t_recover per tag of case4_harness.py's results
+(reads them, runs nothing: the protocol's guard is case4_harness.py's)."""
 import collections, json, math, os, sys
 recs = [json.loads(l) for l in open(os.path.join(os.environ.get("CASE4_OUT", "results/case4"), "results.jsonl"))]
 tags = sys.argv[1:] or sorted({r["tag"] for r in recs})

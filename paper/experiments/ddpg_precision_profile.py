@@ -1,5 +1,7 @@
 """CPU time per DDPG update at minibatch 256 (column sizes), fp32 against bf16, split into the
-products, the bf16 conversions and each numba kernel (paper/decisions.md "DDPG in bfloat16")."""
+products, the bf16 conversions and each numba kernel (paper/decisions.md "DDPG in bfloat16").
+Protocol (bench/protocol.py): no case, scenario or benchmark seed — synthetic replay data from fixed
+torch generators (0, 1) — so there is nothing for its guard to refuse."""
 import sys, time, torch, numpy as np
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2]))
 from controllers.ddpg.config import DDPGConfig

@@ -4,6 +4,9 @@ AVX-512 CPU): ``benchmark_precisions`` in alternating subprocesses, each with it
 plus a bit-for-bit check of the final weights (paper/decisions.md "Kernel vector width").
 
     .venv/bin/python paper/experiments/ddpg_vector_width.py [ROUNDS] [SECONDS] [pair]
+
+Protocol (bench/protocol.py): no case, scenario or benchmark seed — update throughput on synthetic
+replay data from fixed torch generators (0, 1) — so there is nothing for its guard to refuse.
 """
 import json
 import os
