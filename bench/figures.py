@@ -1,6 +1,6 @@
 """Figures of a run folder (matplotlib, PNG): responses per case (paper Figs. 7–8, 10–12), DDPG
 learning curves (Fig. 6), the plant-change run (Figs. 13–14), action time per controller (log
-axis) and IAE bars with intervals."""
+axis), IAE bars with intervals and the performance profiles of the aggregate score (rliable)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,10 +19,12 @@ from .profiles import case_names, controller_names, is_deterministic, label_colo
 from .runner import Trajectory  # noqa: E402
 from .stats import summarise  # noqa: E402
 
-__all__ = ["write_figures"]
+__all__ = ["write_figures", "performance_profile_figure", "PERFORMANCE_PROFILES"]
 
 #: file name of the learning-curves figure (also linked by the paper report)
 LEARNING_CURVES = "learning_curves.png"
+#: file name of the performance-profile figure (linked by summary.md and the paper report)
+PERFORMANCE_PROFILES = "performance_profiles.png"
 #: a zoom window around each plant-change event: this many steps before and after it
 ZOOM_BEFORE, ZOOM_AFTER = 100, 1600
 
@@ -286,6 +288,40 @@ def robustness_figure(df: pd.DataFrame, case: str, out: Path) -> Path | None:
     return _save(fig, out)
 
 
+def performance_profile_figure(df: pd.DataFrame, out: Path) -> Path | None:
+    """Per task set of :func:`bench.stats.task_sets` (nominal cases; every scenario), the
+    run-score performance profile of every controller — the fraction of its runs (seeds × tasks)
+    with score (offset/ε capped, :func:`bench.stats.score_table`) ≤ τ, on a log τ axis — with its
+    stratified-bootstrap 95 % band (rliable); dashed: ε and the stress suite's "held" line."""
+    from .robustness import HOLD
+    from .stats import SCORE_CAP, performance_profiles, profile_taus, score_table, task_sets
+    scores = score_table(df)
+    sets = task_sets(scores) if not scores.empty else []
+    if not sets:
+        return None
+    ctrls = ordered(scores.controller, controller_names())
+    fig, axes = plt.subplots(len(sets), 1, figsize=(9.5, 3.3 * len(sets) + 0.5), squeeze=False)
+    for ax, (_, title, tasks) in zip(axes[:, 0], sets):
+        for ctrl, p in performance_profiles(scores, controllers=ctrls, tasks=tasks).items():
+            label, color = label_color(ctrl)
+            part = "" if p["tasks"] == len(tasks) else f", {p['tasks']} of {len(tasks)} tasks"
+            ax.step(p["taus"], p["profile"], where="post", color=color, lw=1.4,
+                    label=f"{label} ({p['seeds']} seeds{part})")
+            ax.fill_between(p["taus"], p["low"], p["high"], step="post", color=color, alpha=0.15, lw=0)
+        for t in (1.0, HOLD):
+            ax.axvline(t, color="grey", ls="--", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlim(profile_taus()[0], SCORE_CAP)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel(f"τ: score = offset/ε capped at {SCORE_CAP:g} (log)")
+        ax.set_ylabel("fraction of runs with score ≤ τ")
+        ax.set_title(f"{title}: {len(tasks)} tasks", fontsize=9)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))   # outside: the lines stay visible
+    fig.suptitle("Performance profiles (rliable), 95 % stratified-bootstrap bands; dashed: ε and "
+                 f"{HOLD:g}ε", fontsize=10)
+    return _save(fig, out)
+
+
 def write_figures(run_dir: str | Path) -> list[Path]:
     """Every figure of the run folder (registers the run's external controllers for their labels)."""
     from plants import make_case
@@ -315,4 +351,5 @@ def write_figures(run_dir: str | Path) -> list[Path]:
     made.append(iae_bars_figure(df, fdir / "iae_norm.png"))
     for case in ordered(everything.case, case_names()):
         made.append(robustness_figure(everything, case, fdir / f"{case}_robustness.png"))
+    made.append(performance_profile_figure(everything, fdir / PERFORMANCE_PROFILES))
     return [p for p in made if p is not None]

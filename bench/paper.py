@@ -22,9 +22,11 @@ from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED, REGISTRY
 
 from .check import with_scenario
 from .experiment import load_records
-from .figures import LEARNING_CURVES
+from .figures import LEARNING_CURVES, PERFORMANCE_PROFILES
 from .io import atomic_write_text, read_json
 from .formatting import fmt
+from .protocol import describe
+from .report import Aggregates, aggregate_note, aggregate_table, aggregates, poi_table
 from .robustness import HOLD
 
 __all__ = ["write_paper_report"]
@@ -441,6 +443,24 @@ def _change_section(run_dir: Path, everything: pd.DataFrame, out: Path, change_r
     return lines
 
 
+def _aggregate_section(agg: Aggregates | None, run_dir: Path, out: Path) -> list[str]:
+    """The headline across tasks and seeds (rliable, :mod:`bench.stats`): every controller's IQM
+    with its interval, the performance-profile figure, and P(A better than B) for the paper's
+    agents against each classical controller and each algorithm-family (SB3) agent."""
+    if agg is None:
+        return []
+    lines = ["## Headline: across tasks and seeds", "", aggregate_note(), "", aggregate_table(agg)]
+    if (run_dir / "figures" / PERFORMANCE_PROFILES).exists():
+        lines += [f"![performance profiles]({_figures_link(run_dir, out)}/{PERFORMANCE_PROFILES})", ""]
+    table = poi_table(agg, keep=lambda a, b: a in (PAPER_AGENT, PAPER_AGENT_PRETRAINED))
+    if table:
+        lines += [f"P(A better than B) on {agg.sets[-1][1]} for the paper's agents: over the tasks both ran, the "
+                  "probability that a random run of A scores lower than one of B (ties half), averaged over the "
+                  "tasks, with its 95 % stratified-bootstrap interval (the other pairs: the run's `summary.md`).",
+                  "", table]
+    return lines
+
+
 def _figures_link(run_dir: Path, out: Path) -> str:
     """The run's figures folder relative to the report (the report links, never copies)."""
     return Path(os.path.relpath(run_dir.resolve() / "figures", out.resolve())).as_posix()
@@ -495,10 +515,12 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
         f"{f' --paper-run {paper_run}' if paper_run is not None else ''}"
         f"{f' --change-run {change_run}' if change_run is not None else ''}` from a run of profile `{cfg.get('profile')}` "
         f"({cfg.get('profile_description', '')}). Do not edit by hand: rerun the command.", "",
+        describe(cfg), "",
         "Plant equations as corrected in SPEC §1 (paper machine in the journal's discrete form; distillation "
         "inputs labelled L, V; heating-coil quadratic coefficient −3.2681e−4 instead of the seed's −0.3681e−4).", "",
         "## The paper's claims next to ours", "", _claims_table(df, cfg, paper_df, paper_cfg), "",
     ]
+    lines += _aggregate_section(aggregates(everything), run_dir, out)
     if paper_run is not None:
         lines += _paper_settings_section(Path(paper_run), out)
     lines += ["## Figures (ours, in the paper's order)", ""]

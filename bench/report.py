@@ -1,9 +1,11 @@
-"""``summary.md`` of a run folder: per-case tables with mean and 95 % bootstrap CI over seeds
-(and the IQM for DDPG), the plant-change table and the compute-cost table."""
+"""``summary.md`` of a run folder: the aggregate over tasks and seeds (rliable: IQM with
+stratified-bootstrap CIs, probability of improvement, performance profiles; :mod:`bench.stats`),
+per-case tables with mean and 95 % bootstrap CI over seeds (and the IQM for the learners), the
+plant-change table and the compute-cost table."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -13,10 +15,13 @@ from .check import with_scenario
 from .experiment import load_records, missing_cells, register_known
 from .io import atomic_write_text, read_json
 from .profiles import case_names, controller_names, is_deterministic, ordered
+from .protocol import describe
 from .formatting import fmt
-from .stats import summarise
+from .stats import (BOOT_SEED, N_RESAMPLES, SCORE_CAP, SCORE_METRIC, aggregate_iqm, comparison_pairs,
+                    performance_profiles, probability_of_improvement, role, score_table, summarise, task_sets)
 
-__all__ = ["write_summary", "summary_tables", "fmt", "stat_table"]
+__all__ = ["write_summary", "summary_tables", "fmt", "stat_table", "Aggregates", "aggregates", "aggregate_table",
+           "poi_table", "aggregate_lines"]
 
 #: columns of the per-case table (metric, header, decimals)
 CASE_METRICS = [
@@ -92,6 +97,123 @@ def summary_tables(df: pd.DataFrame) -> dict[str, str]:
     return out
 
 
+# --- aggregate over tasks and seeds (rliable) -----------------------------------------------------
+
+#: the thresholds of the performance profile the aggregate table quotes: held within ε, and the
+#: stress suite's "held" line
+PROFILE_POINTS = (1.0, robustness.HOLD)
+
+
+class Aggregates(NamedTuple):
+    """What the reports show of :mod:`bench.stats` for one metrics table: the task sets
+    (``stats.task_sets``), the IQM table of each (``{key: DataFrame}``), the performance profile
+    at ``PROFILE_POINTS`` on the widest set (``{controller: profile dict}``) and the probability
+    of improvement of every pair of ``stats.comparison_pairs`` on the widest set."""
+
+    sets: list[tuple[str, str, list[tuple[str, str]]]]
+    iqm: dict[str, pd.DataFrame]
+    held: dict[str, dict[str, Any]]
+    poi: pd.DataFrame
+
+
+def aggregates(metrics: pd.DataFrame) -> Aggregates | None:
+    """The aggregates of a metrics table (every scenario; None when it has no score)."""
+    scores = score_table(metrics)
+    if scores.empty:
+        return None
+    sets = task_sets(scores)
+    ctrls = ordered(scores.controller, controller_names())
+    iqm_tables = {key: aggregate_iqm(scores, controllers=ctrls, tasks=tasks) for key, _, tasks in sets}
+    widest = sets[-1][2]
+    held = performance_profiles(scores, taus=PROFILE_POINTS, controllers=ctrls, tasks=widest)
+    poi = probability_of_improvement(scores, comparison_pairs(ctrls), tasks=widest)
+    return Aggregates(sets, iqm_tables, held, poi)
+
+
+def _interval_text(point: float, low: float, high: float, decimals: int, fixed: bool = False) -> str:
+    """``point [low, high]`` (no interval when it has zero width); ``fixed``: always ``decimals``
+    decimals (probabilities and fractions), else :func:`fmt`."""
+    if not np.isfinite(point):
+        return "—"
+    f = (lambda x: f"{x:.{decimals}f}") if fixed else (lambda x: fmt(x, decimals))
+    return f(float(point)) + (f" [{f(float(low))}, {f(float(high))}]" if high > low else "")
+
+
+def aggregate_table(agg: Aggregates, controllers: list[str] | None = None) -> str:
+    """One row per controller (``controllers``: a subset, default all): its role, seeds, the IQM
+    [95 % CI] on each task set ("k of N tasks" where it ran fewer) and the fraction of its runs
+    with a score ≤ each of ``PROFILE_POINTS`` on the widest set."""
+    first = next(iter(agg.iqm.values()))
+    ctrls = [c for c in first.controller if controllers is None or c in controllers]
+    head = ("| controller | role | seeds | " + " | ".join(f"IQM, {title.split(' (')[0]} [95 % CI]" for _, title, _ in agg.sets)
+            + " | " + " | ".join(f"runs ≤ {'' if t == 1 else f'{t:g}'}ε" for t in PROFILE_POINTS) + " |")
+    rows = [head, "|---|---|---|" + "---|" * (len(agg.sets) + len(PROFILE_POINTS))]
+    for ctrl in ctrls:
+        cells, seeds = [], set()
+        for key, _, _ in agg.sets:
+            r = agg.iqm[key].set_index("controller").loc[ctrl]
+            txt = _interval_text(r.iqm, r.iqm_low, r.iqm_high, 3)
+            if 0 < r.tasks < r.tasks_wanted:
+                txt += f" ({int(r.tasks)} of {int(r.tasks_wanted)} tasks)"
+            elif r.tasks == r.tasks_wanted:
+                txt += f" ({int(r.tasks)} tasks)"
+            if r.tasks:
+                seeds.add(int(r.seeds))
+            cells.append(txt)
+        p = agg.held.get(ctrl)
+        cells += [_interval_text(p["profile"][i], p["low"][i], p["high"][i], 2, fixed=True) if p else "—"
+                  for i in range(len(PROFILE_POINTS))]
+        rows.append(f"| {ctrl} | {role(ctrl) or '—'} | {', '.join(str(s) for s in sorted(seeds)) or '—'} | "
+                    + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def poi_table(agg: Aggregates, keep: Callable[[str, str], bool] | None = None) -> str:
+    """P(A better than B) [95 % CI] per pair (``keep(a, b)``: a subset), over the tasks both ran."""
+    rows = ["| A | B | tasks both ran | seeds A, B | P(A better than B) [95 % CI] |", "|---|---|---|---|---|"]
+    for r in agg.poi.itertuples():
+        if keep is not None and not keep(r.a, r.b):
+            continue
+        p = _interval_text(r.p, r.p_low, r.p_high, 2, fixed=True) if r.tasks else "no common task"
+        rows.append(f"| {r.a} | {r.b} | {r.tasks} | {r.seeds_a}, {r.seeds_b} | {p} |")
+    return "\n".join(rows) + "\n" if len(rows) > 2 else ""
+
+
+def aggregate_note() -> str:
+    """How the aggregate numbers are made (one paragraph, for every report that shows them)."""
+    from importlib.metadata import version
+    return (f"Score of a run: {SCORE_METRIC.replace('_over_eps', '/ε')} capped at {SCORE_CAP:g} (a run that never "
+            f"settles scores {SCORE_CAP:g}; ≤ 1: every setpoint held within the band; lower is better). A task is "
+            "a (case, scenario) pair. IQM: the mean of the middle 50 % of a controller's runs (seeds × tasks); "
+            "its 95 % interval is rliable's stratified bootstrap (seeds resampled within each task, "
+            f"{N_RESAMPLES} resamples, seed {BOOT_SEED}; rliable {version('rliable')}). A row that ran fewer "
+            "tasks than the column (\"k of N tasks\") aggregates a subset and does not compare with the full "
+            "rows. `runs ≤ τε`: the performance profile at τ on the widest task set, the fraction of the "
+            "controller's runs with a score ≤ τ (the figure: every τ).")
+
+
+def aggregate_lines(agg: Aggregates | None, run_dir: Path) -> list[str]:
+    """The aggregate section of ``summary.md``."""
+    if agg is None:
+        return []
+    from .figures import PERFORMANCE_PROFILES
+    widest = agg.sets[-1][1]
+    lines = ["## Aggregate over tasks and seeds", "", aggregate_note(), "", aggregate_table(agg)]
+    fig = Path("figures") / PERFORMANCE_PROFILES
+    if (run_dir / fig).exists():
+        lines += [f"![performance profiles]({fig.as_posix()})", ""]
+    table = poi_table(agg)
+    if table:
+        lines += ["### Probability of improvement", "",
+                  f"P(A better than B) on {widest}: over the tasks both ran, the probability that a random run "
+                  "of A scores lower than a random run of B on the same task (ties count half), averaged over "
+                  "the tasks (rliable's probability of improvement); 95 % interval from independent stratified "
+                  "bootstraps of each controller's seeds. 0.5: no difference; near 1: A better almost always. "
+                  "Pairs: every learning controller against every classical one, then the paper's DDPG against "
+                  "each algorithm-family (SB3) agent (roles from the controller registry).", "", table]
+    return lines
+
+
 def write_summary(run_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
     everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))
@@ -101,7 +223,11 @@ def write_summary(run_dir: str | Path) -> Path:
     tables = summary_tables(df)
     lines = [f"# Benchmark summary — profile `{cfg.get('profile')}`", "",
              f"{cfg.get('profile_description', '')} Code version `{cfg.get('code_version', 'unknown')}`.", "",
-             "Each entry: mean over seeds [95 % bootstrap CI]; for DDPG also the IQM over seeds. `IAE norm` = IAE / Σ|setpoint steps|. Units: plant time "
+             describe(cfg), ""]
+    lines += aggregate_lines(aggregates(everything), run_dir)
+    lines += [
+             "Tables per case (below): each entry is the mean over seeds [95 % bootstrap CI]; for the learning "
+             "controllers also the IQM over seeds. `IAE norm` = IAE / Σ|setpoint steps|. Units: plant time "
              "units (s; min for the distillation column). `offset` is the worst segment's mean |e| over its "
              "last 20 %; `offset/ε` ≤ 1 means every setpoint is held within the tracking band. "
              "`—` means not applicable or never reached.", ""]

@@ -34,7 +34,7 @@ import pandas as pd
 from scipy import stats as st
 
 __all__ = ["iqm", "bootstrap_ci", "summarise", "N_RESAMPLES", "BOOT_SEED", "SCORE_CAP", "SCORE_METRIC",
-           "score_table", "task_label", "score_matrix", "aggregate_iqm", "profile_taus", "performance_profiles",
+           "score_table", "task_label", "ordered_tasks", "task_sets", "score_matrix", "aggregate_iqm", "profile_taus", "performance_profiles",
            "probability_of_improvement", "role", "learners", "classical", "algorithm_family_agents", "comparison_pairs"]
 
 #: bootstrap resamples and seed (fixed: the same metrics give the same intervals); the per-cell
@@ -114,7 +114,7 @@ def task_label(case: str, scenario: str) -> str:
     return f"{case}/{scenario}"
 
 
-def _tasks(scores: pd.DataFrame) -> list[tuple[str, str]]:
+def ordered_tasks(scores: pd.DataFrame) -> list[tuple[str, str]]:
     """The tasks of a score table: cases in registry order, nominal first, then the scenarios in
     the stress grid's order (unknown names sorted after)."""
     from .profiles import case_names, ordered
@@ -131,16 +131,28 @@ def _tasks(scores: pd.DataFrame) -> list[tuple[str, str]]:
     return out
 
 
+def task_sets(scores: pd.DataFrame) -> list[tuple[str, str, list[tuple[str, str]]]]:
+    """The task sets the reports aggregate over, ``[(key, title, tasks)]``: ``"nominal"``, the
+    nominal scenario of every case in the table, then — when the table has stress scenarios —
+    ``"all"``, every task (nominal and stress), in :func:`ordered_tasks` order."""
+    every = ordered_tasks(scores)
+    nominal = [t for t in every if t[1] == "nominal"]
+    out = [("nominal", "nominal cases", nominal)] if nominal else []
+    if len(every) > len(nominal):
+        out.append(("all", "every scenario (nominal and stress)", every))
+    return out
+
+
 def score_matrix(scores: pd.DataFrame, controller: str, column: str = "score",
                  tasks: Sequence[tuple[str, str]] | None = None) -> tuple[np.ndarray, list[int], list[tuple[str, str]]]:
     """``(matrix, seeds, tasks)``: ``controller``'s scores as rliable takes them, a
     ``(runs × tasks)`` array — rows the seeds present on every one of the tasks (ascending),
-    columns ``tasks`` (default: every task the controller ran, in :func:`_tasks` order) that the
+    columns ``tasks`` (default: every task the controller ran, in :func:`ordered_tasks` order) that the
     controller ran; tasks it did not run are left out (compare ``len(tasks)``).  Non-finite scores
     raise ``ValueError`` (map failures to a worst score first, as :func:`score_table` does)."""
     sub = scores[scores.controller == controller]
     have = set(zip(sub.case, sub.scenario))
-    wanted = _tasks(sub) if tasks is None else [tuple(t) for t in tasks]
+    wanted = ordered_tasks(sub) if tasks is None else [tuple(t) for t in tasks]
     kept = [t for t in wanted if t in have]
     if not kept:
         return np.zeros((0, 0)), [], []

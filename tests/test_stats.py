@@ -2,6 +2,8 @@
 reproducibility, and who is compared with whom (read from the registry)."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -131,3 +133,64 @@ def test_pairs_come_from_the_registry():
     assert [b for _, b in rest] == [n for n in learn if "algo" in REGISTRY[n].config_fields()]
     assert {n for n in learn if "algo" in REGISTRY[n].options} <= {b for _, b in rest}
     assert PAPER_AGENT in learn and stats.role(PAPER_AGENT) != "classical" and stats.role("no-such") is None
+
+
+# --- the reports on a small fake run folder ----------------------------------------------------------
+
+@pytest.fixture
+def fake_run(tmp_path, monkeypatch):
+    """A run folder of the quick profile on one case, its nominal and one stress scenario, 3 seeds,
+    every controller replaced by the fixed-gain stand-in of tests/fakes.py (as tests/test_bench.py)."""
+    import dataclasses
+
+    import controllers
+    from bench.experiment import run_benchmark
+    from plants import case_names
+    from plants.scenarios import scenario_names
+    for k, e in list(controllers.REGISTRY.items()):
+        monkeypatch.setitem(controllers.REGISTRY, k, dataclasses.replace(
+            e, target="fakes:FakeFixedPI" if e.deterministic else "fakes:FakePI"))
+    case = case_names()[0]
+    stress = next(s for s in scenario_names(case) if not s.endswith("/nominal"))
+    out = tmp_path / "run"
+    res = run_benchmark("quick", out, cases=[case], seeds=3, scenarios=[stress], jobs=1, progress=False)
+    assert res["failed"] == []
+    return out
+
+
+def test_summary_and_paper_report_have_the_aggregate_tables(fake_run, tmp_path):
+    from bench.cli import main
+    from bench.io import read_json
+    from bench.protocol import describe
+    from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED
+    assert main(["report", str(fake_run)]) == 0
+    text = (fake_run / "summary.md").read_text()
+    cfg = read_json(fake_run / "config.json")
+    assert describe(cfg) in text.split("## ", 1)[0]          # the header states the split and seeds
+    metrics = pd.read_csv(fake_run / "metrics.csv")
+    ctrls = list(dict.fromkeys(metrics.controller))
+    pairs = stats.comparison_pairs(ctrls)
+    assert pairs and all(b in stats.classical(ctrls) for _, b in pairs[:3])
+    agg = text.split("## Aggregate over tasks and seeds", 1)[1].split("\n## ", 1)[0]
+    assert "| controller | role | seeds | IQM, nominal cases [95 % CI] | IQM, every scenario [95 % CI] |" in agg
+    for c in ctrls:
+        assert f"| {c} | {stats.role(c)} | 3 | " in agg
+    assert "### Probability of improvement" in agg
+    for a, b in pairs:
+        assert re.search(rf"^\| {a} \| {b} \| 2 \| 3, 3 \| \d\.\d\d", agg, re.M), (a, b)
+    assert "![performance profiles](figures/performance_profiles.png)" in agg
+    assert (fake_run / "figures" / "performance_profiles.png").stat().st_size > 5000
+    # per-case tables keep mean and CI over seeds
+    assert f"\n## {metrics.case.iloc[0]}\n" in text and "| controller | IAE norm |" in text
+    # bit for bit on a second report
+    from bench.report import write_summary
+    assert write_summary(fake_run).read_text() == text
+    out = tmp_path / "paper"
+    assert main(["paper", str(fake_run), "--out", str(out)]) == 0
+    paper = (out / "README.md").read_text()
+    head = paper.split("## Headline: across tasks and seeds", 1)[1].split("\n## ", 1)[0]
+    assert describe(cfg) in paper.split("## ", 1)[0]
+    assert "| controller | role | seeds |" in head and f"| {PAPER_AGENT} | " in head
+    assert re.search(rf"^\| {PAPER_AGENT} \| [a-z_]+ \| 2 \| 3, 3 \| ", head, re.M)
+    firsts = re.findall(r"^\| ([^ |]+) \| [^ |]+ \| \d+ \| \d+, \d+ \|", head, re.M)     # the P(A better than B) rows
+    assert firsts and set(firsts) <= {PAPER_AGENT, PAPER_AGENT_PRETRAINED}
