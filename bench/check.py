@@ -2,16 +2,17 @@
 
 Tolerances are per metric and per kind of controller: tight for the controllers whose class
 declares ``deterministic = True`` (the same code gives the same numbers up to floating-point noise
-across machines), looser for learners, none for wall times (shared, noisy machines).  A baseline
+across machines: OSQP, CasADi and LAPACK round differently on different CPUs), exact for learners
+(one code, one seed, one bit pattern), none for wall times (shared, noisy machines).  A baseline
 row naming a controller that is not registered is an error, not a loose tolerance.
 
-One baseline per CPU model (``results/baseline/<cpu>/metrics.csv``, ``<cpu>`` as LLVM names the
-host, e.g. ``sapphirerapids``, ``znver5``): MKL, OpenBLAS, numpy and libm pick their kernels by CPU,
-so every number differs in its last bits from one CPU model to the next, and a learning run
-amplifies that — over a few thousand updates a DDPG run on a plant change recovers on one CPU and
-not on the other, beyond any tolerance.  On a CPU with a baseline of its own every metric is
-checked; on another one the deterministic controllers are checked against a committed baseline
-and the learners' differences are listed, not counted (``select_baseline``).
+One baseline (``results/baseline/<cpu>/metrics.csv``, ``<cpu>`` the CPU model that recorded it, as
+LLVM names the host, e.g. ``znver3``).  The learners that declare ``cpu_independent`` (the DDPG
+family: its products go through ``controllers/matmul.py``, not a BLAS that picks its kernel by CPU
+model) are compared exactly on every CPU, so ``make test`` fails on a learner regression anywhere.
+The other learners (the SB3 rows: PyTorch's ``nn.Linear`` on MKL) are exact on the CPU model that
+recorded the baseline; on another one their differences are listed, not counted
+(``split_learner_differences``).
 """
 from __future__ import annotations
 
@@ -82,11 +83,12 @@ def same_cpu_baseline(baseline: Path, cpu: str, root: Path | None = None) -> boo
 
 
 def split_learner_differences(failures: list["Failure"]) -> tuple[list["Failure"], list["Failure"]]:
-    """``(counted, listed)``: on another CPU a learner's value outside its tolerance (or NaN: e.g. a
-    settling that never happens) is listed, not counted; a missing cell or metric, and every
-    deterministic controller's failure, still counts."""
+    """``(counted, listed)``: on another CPU the value of a learner that is not
+    ``cpu_independent`` outside its tolerance (or NaN: e.g. a settling that never happens) is
+    listed, not counted; a missing cell or metric, and every failure of a deterministic or
+    CPU-independent controller, still counts."""
     listed = [f for f in failures if f.why.startswith(("outside tolerance", "NaN in the run"))
-              and not controller_entry(f.controller).deterministic]
+              and not controller_entry(f.controller).cpu_independent]
     return [f for f in failures if f not in listed], listed
 
 
@@ -106,15 +108,16 @@ class Tolerance:
 #: metrics never checked: wall-clock times
 UNCHECKED = ("act_us_*", "learn_us_*", "*_s", "updates_per_s*")
 #: (pattern, deterministic tolerance, learner tolerance); first match wins
+_EXACT = Tolerance(0.0, 0.0)
 TOLERANCES: list[tuple[str, Tolerance, Tolerance]] = [
-    ("bound_violations", Tolerance(0.0, 0.0), Tolerance(0.5, 20.0)),
-    ("solve_failures", Tolerance(0.0, 0.0), Tolerance(0.0, 0.0)),
-    ("unsettled_steps", Tolerance(0.0, 0.0), Tolerance(0.0, 4.0)),
-    ("t_learn", Tolerance(0.0, 1.0), Tolerance(0.5, 200.0)),
-    ("t_recover", Tolerance(0.0, 1.0), Tolerance(0.5, 200.0)),
-    ("settling_time", Tolerance(1e-6, 1.0), Tolerance(0.5, 20.0)),
-    ("train_steps", Tolerance(0.0, 0.0), Tolerance(0.0, 0.0)),
-    ("*", Tolerance(1e-5, 1e-8), Tolerance(0.5, 0.05)),
+    ("bound_violations", _EXACT, _EXACT),
+    ("solve_failures", _EXACT, _EXACT),
+    ("unsettled_steps", _EXACT, _EXACT),
+    ("t_learn", Tolerance(0.0, 1.0), _EXACT),
+    ("t_recover", Tolerance(0.0, 1.0), _EXACT),
+    ("settling_time", Tolerance(1e-6, 1.0), _EXACT),
+    ("train_steps", _EXACT, _EXACT),
+    ("*", Tolerance(1e-5, 1e-8), _EXACT),
 ]
 
 

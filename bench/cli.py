@@ -346,6 +346,12 @@ def cmd_check(a: argparse.Namespace) -> int:
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
         print(f"wrote {baseline}")
+        if not a.baseline:     # one committed baseline: those recorded on other CPU models go
+            from .check import BASELINE_DIR
+            for old in sorted(BASELINE_DIR.glob("*/metrics.csv")):
+                if old.resolve() != baseline.resolve():
+                    old.unlink()
+                    print(f"removed {old} (recorded on another CPU model)")
         return 0
     if not baseline.is_file():
         raise UsageError(f"baseline {baseline} not found")
@@ -376,10 +382,9 @@ def cmd_check(a: argparse.Namespace) -> int:
         listed: list = []
         if not same_cpu:
             failures, listed = split_learner_differences(failures)
-            print(f"check: no baseline for this CPU ({cpu}); {baseline} was recorded on "
-                  f"{baseline.parent.name}: deterministic controllers checked, learner values listed, not "
-                  f"counted ({len(listed)} outside tolerance); record this CPU's with "
-                  "python -m bench check --write-baseline")
+            print(f"check: {baseline} was recorded on {baseline.parent.name}, this CPU is {cpu}: deterministic "
+                  "and CPU-independent controllers checked; the other learners' values listed, not "
+                  f"counted ({len(listed)} outside tolerance)")
             for f in listed:
                 print(f"  (learner, not counted) {f}")
         if failures:
@@ -388,8 +393,9 @@ def cmd_check(a: argparse.Namespace) -> int:
                 print(f"  {f}")
             return 1
         if listed:
-            print(f"check passed for the deterministic controllers: {shown} against {baseline} ({n} metrics; "
-                  f"{len(listed)} learner values differ, listed above; wall times not checked)")
+            print(f"check passed for the deterministic and CPU-independent controllers: {shown} against "
+                  f"{baseline} ({n} metrics; {len(listed)} values of CPU-dependent learners differ, listed above; "
+                  "wall times not checked)")
         else:
             print(f"check passed: {shown} matches {baseline} ({n} metrics; wall times not checked)")
         return 0

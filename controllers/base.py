@@ -116,6 +116,9 @@ class Controller:
     - ``name`` the bench name; ``config_class`` the configuration dataclass (``None``: no options)
     - ``deterministic`` the result does not depend on the seed (only on the case's own seed);
       the regression check then uses the tight tolerance
+    - ``cpu_independent`` a learner whose numbers are bit-identical on every x86-64 CPU model (its
+      products do not go through a BLAS that picks kernels by CPU; ``controllers/matmul.py``): the
+      regression check compares it exactly against a baseline recorded on any CPU
     - ``learns_online`` the controller may learn during the evaluation run (``observe`` is called)
     - ``label``, ``color`` legend text and matplotlib colour in figures (defaults: the name, a
       palette colour)
@@ -126,6 +129,7 @@ class Controller:
     name: str = "controller"
     config_class: type | None = None
     deterministic: bool = False
+    cpu_independent: bool = False
     learns_online: bool = False
     label: str | None = None
     color: str | None = None

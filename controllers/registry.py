@@ -53,6 +53,12 @@ class ControllerEntry:
         return bool(getattr(self.cls(), "deterministic", False))
 
     @property
+    def cpu_independent(self) -> bool:
+        """The numbers are the same on every CPU model: a deterministic controller (to rounding
+        noise) or a learner that declares ``cpu_independent`` (bit for bit)."""
+        return self.deterministic or bool(getattr(self.cls(), "cpu_independent", False))
+
+    @property
     def learns_online(self) -> bool:
         return bool(getattr(self.cls(), "learns_online", False))
 

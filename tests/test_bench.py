@@ -102,7 +102,7 @@ def test_check_picks_this_cpus_baseline_and_elsewhere_counts_only_deterministic_
     capsys.readouterr()
     assert main(["check", str(run_dir)]) == 0                  # another CPU's baseline: listed, not counted
     out = capsys.readouterr().out
-    assert "no baseline for this CPU (thiscpu)" in out and "recorded on othercpu" in out
+    assert "recorded on othercpu, this CPU is thiscpu" in out
     assert "(learner, not counted) siso/ddpg/seed0 offset" in out and "1 outside tolerance" in out
     i = df.index[(df.case == "mimo") & (df.controller == "lmpc") & (df.metric == "iae")][0]
     df.loc[i, "value"] *= 1.01                                 # a deterministic controller: still a failure
@@ -141,9 +141,10 @@ def test_check_picks_this_cpus_baseline_and_elsewhere_counts_only_deterministic_
     assert "no baseline committed" in capsys.readouterr().err
 
 
-def test_tolerances_tight_for_deterministic_loose_for_ddpg_none_for_wall_time():
+def test_tolerances_tight_for_deterministic_exact_for_learners_none_for_wall_time():
     assert tolerance_for("lmpc", "iae").rel <= 1e-5
-    assert tolerance_for("ddpg", "iae").rel >= 0.1
+    assert all((tolerance_for(c, m).rel, tolerance_for(c, m).abs) == (0.0, 0.0)
+               for c in ("ddpg", "td3") for m in ("iae", "t_recover", "offset"))
     assert tolerance_for("nmpc", "act_us_median") is None and tolerance_for("ddpg", "train_s") is None
     base = pd.DataFrame([("siso", "nominal", "pid", 0, "iae", 10.0)], columns=METRIC_COLUMNS)
     assert compare(base.iloc[0:0], base)[0].why == "cell missing from the run"

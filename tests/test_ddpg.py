@@ -664,7 +664,7 @@ def test_changes_from_table1_are_those_of_the_config_used():
     # as the committed standard run's record (results/reference/cells/mimo__ddpg__seed*.json)
     assert std == {"action_basis": ("box", "svd"), "batch_size": (32, 256), "critic_lr": (1e-4, 1e-3),
                    "gamma": (0.99, 0.95), "online_fresh_replay": (False, True), "online_noise_sigma": (None, 0.05),
-                   "online_updates_per_step": (1, 10), "precision": ("fp32", "bf16"), "select_every": (0, 10_000),
+                   "online_updates_per_step": (1, 10), "select_every": (0, 10_000),
                    "state_clip": (None, 2.0), "train_steps": (300_000, 150_000), "warmup_steps": (50_000, 5_000)}
     used = DDPGConfig.for_case("mimo", "standard", seed=2, train_steps=2000, validate_every=500, variant="pretrained",
                                checkpoint="x.pt", save_checkpoint="y.pt")
@@ -673,20 +673,20 @@ def test_changes_from_table1_are_those_of_the_config_used():
     assert not set(ch) & BOOKKEEPING and "seed" in BOOKKEEPING and "validate_every" in BOOKKEEPING
 
 
-#: ``training_key`` of the standard configurations, computed with the code before the refactoring
-#: (cached agents keep loading)
-_STANDARD_KEYS = {"siso": "ddpg_siso_seed0_aa48e4d901a7",
-                  "mimo": "ddpg_mimo_seed0_9e8ab4142a38",   # precision="bf16" since issue 16 (fp32: …112fc777a5d4)
-                  "hvac": "ddpg_hvac_seed0_13da4090c5f2"}
+#: ``training_key`` of the standard configurations since the products became portable
+#: (``matmul="portable"``, always part of the key: agents trained with MKL's products are not
+#: loaded for them); bookkeeping fields must not change it
+_STANDARD_KEYS = {"siso": "ddpg_siso_seed0_b29f137149ec",
+                  "mimo": "ddpg_mimo_seed0_b970b2d25069",
+                  "hvac": "ddpg_hvac_seed0_4d5877fe2bed"}
 
 
 @pytest.mark.parametrize("case_name", sorted(_STANDARD_KEYS))
 def test_training_key_is_unchanged(case_name):
     cfg = DDPGConfig.for_case(case_name, "standard", seed=0)
     assert cfg.training_key(case_name, cfg.train_steps) == _STANDARD_KEYS[case_name]
-    if case_name == "mimo":   # the fp32 configuration keeps the key it had before the precision field
-        fp32 = DDPGConfig.for_case(case_name, "standard", seed=0, precision="fp32")
-        assert fp32.training_key(case_name, cfg.train_steps) == "ddpg_mimo_seed0_112fc777a5d4"
+    mkl = DDPGConfig.for_case(case_name, "standard", seed=0, matmul="mkl")
+    assert mkl.training_key(case_name, cfg.train_steps) != _STANDARD_KEYS[case_name]
     again = DDPGConfig.for_case(case_name, "standard", seed=0, cache_dir="/tmp/agents", validate_every=10)
     assert again.training_key(case_name, cfg.train_steps) == _STANDARD_KEYS[case_name]
     if case_name == "siso":   # the pretrained plant_change variant loads the siso agent

@@ -25,6 +25,8 @@ import torch
 
 from plants.linear import static_gains
 
+from ..matmul import gemm, matmul
+
 from .config import DDPGConfig
 from .fast import FastDDPG
 from .networks import Batch, ReferenceDDPG, fold_policy
@@ -119,7 +121,8 @@ class Scaling:
         """A normalised action change (…, nu) → the physical one, ``M·dz``."""
         if self.u_map is None:
             return self.u_half * dz
-        return np.asarray(dz, dtype=float) @ self.u_map.T
+        dz = np.asarray(dz, dtype=float)
+        return matmul(dz.reshape(-1, dz.shape[-1]), self.u_map.T).reshape(dz.shape[:-1] + (self.u_map.shape[0],))
 
     def to_phys(self, z: np.ndarray) -> np.ndarray:
         """Normalised action(s) ``z`` (…, nu) → physical ``u``."""
@@ -148,7 +151,7 @@ def svd_action_map(plant, u_mid: np.ndarray, u_half: np.ndarray) -> np.ndarray:
     _, _, Vt = np.linalg.svd(G0)
     V = Vt.T
     V = V * np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
-    return V * (np.abs(V).T @ u_half)[None, :]
+    return V * matmul(np.abs(V).T, np.asarray(u_half, float).reshape(-1, 1))[:, 0][None, :]
 
 
 class LearningSwitch:
@@ -334,11 +337,15 @@ class NumpyPolicy:
         """``layers``: ``[(W, b)] × 3`` in physical units, ``W`` as (in, out), float32
         (``networks.fold_policy``)."""
         f32 = np.float32
-        (self.W1, self.b1), (self.W2, self.b2), (self.W3, self.b3) = layers
+        (self.W1, self.b1), (self.W2, self.b2), (self.W3, self.b3) = (
+            (np.ascontiguousarray(W, f32), np.ascontiguousarray(b, f32)) for W, b in layers)
         self.nd = scaling.nd
         xb = scaling.x_bounds
         self._xlo, self._xhi = (None, None) if xb is None else (xb[0].astype(f32), xb[1].astype(f32))
-        self._x = np.empty(scaling.ns, dtype=f32)
+        # (1, n) rows for the portable products (controllers/matmul.py): the same actions on every CPU
+        self._x2, self._h, self._h2, self._u = (np.empty((1, n), f32) for n in (
+            scaling.ns, self.W1.shape[1], self.W2.shape[1], self.W3.shape[1]))
+        self._x = self._x2[0]
         self._ny = scaling.ny
         self._error = scaling.error
 
@@ -364,13 +371,16 @@ class NumpyPolicy:
             x[2 * ny:] = d
         if self._xlo is not None:
             np.clip(x, self._xlo, self._xhi, out=x)
-        h = x @ self.W1
+        h, h2, u = self._h, self._h2, self._u
+        gemm(self._x2, self.W1, h)
         h += self.b1
         np.maximum(h, 0.0, out=h)
-        h2 = h @ self.W2
+        gemm(h, self.W2, h2)
         h2 += self.b2
         np.maximum(h2, 0.0, out=h2)
-        return (h2 @ self.W3 + self.b3).astype(np.float64)
+        gemm(h2, self.W3, u)
+        u += self.b3
+        return u[0].astype(np.float64)
 
 
 class DDPGAgent:

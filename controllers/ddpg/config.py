@@ -19,13 +19,18 @@ from typing import Any
 
 from ..base import check_field_types
 
-__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "PROFILE_ALIASES", "BOOKKEEPING", "PRECISIONS", "VARIANTS",
+__all__ = ["DDPGConfig", "PROFILES", "CASE_PROFILES", "PROFILE_ALIASES", "BOOKKEEPING", "PRECISIONS", "MATMULS", "VARIANTS",
            "changes_from_table1"]
 
 #: the matrix-product precisions of the update: "fp32"; "bf16" = the nine products in bfloat16
 #: (operands rounded to bf16, the CPU's bf16 matrix units, products rounded to bf16), everything
 #: else — master weights, gradients, Adam moments, targets, batch norm — in float32
 PRECISIONS = ("fp32", "bf16")
+#: how the update's fp32 products are computed: "portable" = ``controllers/matmul.py`` (one fused
+#: multiply–add chain per element in a fixed order: the same bits on every x86-64 CPU, so a
+#: training run depends on the code and the seed only); "mkl" = ``torch.mm`` (MKL picks its kernel,
+#: and with it the rounding, by CPU model: host-specific, an opt-in recorded in the cell)
+MATMULS = ("portable", "mkl")
 #: the variants of a case with plant changes: "online" learns from scratch in the run, "pretrained"
 #: trains on the case's pretrain case first (``DDPGController``)
 VARIANTS = ("online", "pretrained")
@@ -72,6 +77,8 @@ class DDPGConfig:
     precision: str = "fp32"           # ours: "fp32" | "bf16" — the update's nine matrix products in bfloat16 on
                                       #   the CPU's matrix units (fp32 master weights, Adam, targets;
                                       #   fast implementation only; refused on a CPU without bf16)
+    matmul: str = "portable"          # ours: "portable" | "mkl" — the fp32 products (MATMULS); "portable"
+                                      #   gives the same training on every CPU model
 
     # --- exploration (§4, Alg. 1 lines 4, 8) -----------------------------------------------------
     noise_theta: float = 0.15         # OU mean reversion θ (Lillicrap; dt = 1 step)
@@ -288,6 +295,8 @@ class DDPGConfig:
                 raise ValueError(f"{k} must lie in [0, 0.5), got {getattr(self, k)!r}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
+        if self.matmul not in MATMULS:
+            raise ValueError(f"matmul must be one of {list(MATMULS)}, got {self.matmul!r}")
         if not self.switch_off < self.switch_on:
             raise ValueError(f"need switch_off < switch_on, got {self.switch_off}, {self.switch_on}")
 
@@ -358,8 +367,6 @@ CASE_PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "batch_size": 256,            # lower plateau (Table 1: 32)
             "select_every": 10_000,       # checkpoint selection on 20 fixed training episodes
             "action_basis": "svd",        # actions along the singular directions of the nominal gain
-            "precision": "bf16",          # the products in bfloat16 (minibatch 256: 1.6× (Xeon) to 2.8× (Zen 5) the fp32 updates/s);
-                                          #   paper/decisions.md "DDPG in bfloat16"
         },
         "hvac": {
             "reward": "linear",           # eq. 17 (eq. 18 did not learn)

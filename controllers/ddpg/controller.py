@@ -44,6 +44,9 @@ class DDPGController(Controller):
     name = "ddpg"
     config_class = DDPGConfig
     deterministic = False
+    #: with the default products (``matmul="portable"``, fp32) training gives the same bits on
+    #: every CPU model; ``matmul="mkl"`` and ``precision="bf16"`` are host-specific opt-ins
+    cpu_independent = True
     #: the class *may* learn online; an instance learns online when its case has plant changes
     learns_online = True
     color = "tab:red"

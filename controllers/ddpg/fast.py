@@ -36,8 +36,9 @@ import math
 import numpy as np
 import torch
 
+from ..matmul import gemm, gemm_nt
 from . import kernels as K
-from .config import PRECISIONS
+from .config import MATMULS, PRECISIONS
 from .networks import Actor, Batch, Critic, init_networks
 
 __all__ = ["FastDDPG", "PRECISIONS", "bf16_support", "warm_up_kernels"]
@@ -137,8 +138,16 @@ class FastDDPG:
                        adam_eps=f(cfg.adam_eps), wd_actor=f(cfg.actor_weight_decay),
                        wd_critic=f(cfg.critic_weight_decay))
         # transposed weight views for the backward products (made once; they follow the data)
-        self._c2_top_t = self.P["critic.l2.wt"][:h1].t()
-        self._a2_t = self.P["actor.l2.wt"].t()
+        self._c2_top_t = self.nP["critic.l2.wt"][:h1].T
+        self._a2_t = self.nP["actor.l2.wt"].T
+        #: the products: the portable kernel (``controllers/matmul.py``: the same bits on every CPU),
+        #: MKL (``matmul="mkl"``: ``torch.mm``, host-specific) or bf16 on oneDNN (host-specific)
+        self.matmul = getattr(cfg, "matmul", "portable")
+        if self.matmul not in MATMULS:
+            raise ValueError(f"matmul={self.matmul!r} is unknown; allowed: {list(MATMULS)}")
+        self._mm = (self._mm_bf16_np if self.precision == "bf16" else
+                    self._mm_portable if self.matmul == "portable" else self._mm_mkl)
+        self._scratch: dict[tuple, np.ndarray] = {}
         self._ws: _Workspace | None = None
         # initialise exactly as the reference does (same generator draws)
         kw = dict(hidden=(h1, h2), bn_momentum=cfg.bn_momentum, bn_eps=cfg.bn_eps)
@@ -226,7 +235,8 @@ class FastDDPG:
             K.lin_bn_relu(sn, nP["actor.l1.wt"], nP["actor.bn1.weight"], nP["actor.bn1.bias"],
                           nP["actor.bn1.running_mean"], nP["actor.bn1.running_var"], z1, x1, *st1, K.EVAL,
                           c["eps"], c["momentum"], f(1))
-            z2 = x1 @ self.nP["actor.l2.wt"]
+            z2 = np.empty((B, h2), f)
+            self._mm(x1, nP["actor.l2.wt"], z2)
             x2, out = np.ones((B, h2 + 1), f), np.empty((B, self.nu), f)
             K.bn_relu_head(z2, nP["actor.bn2.weight"], nP["actor.bn2.bias"], nP["actor.bn2.running_mean"],
                            nP["actor.bn2.running_var"], x2, *st2, K.EVAL, c["eps"], c["momentum"], f(1),
@@ -257,21 +267,21 @@ class FastDDPG:
         h1, nu = self.h1, self.nu
         P, T, G, nP, nT, nG, c = self.P, self.T, self.G, self.nP, self.nT, self.nG, self._c
         eps, mom, unb = c["eps"], c["momentum"], ws.unbias
-        mm = torch.mm if self.precision == "fp32" else self._mm_bf16
+        mm = self._mm
         self._bf_of.clear()
 
         # 1. target y = r + γ Q'(s', μ'(s'))  (eq. 19), target networks in "eval" mode
         K.lin_bn_relu(s2, nT["actor.l1.wt"], nT["actor.bn1.weight"], nT["actor.bn1.bias"],
                       nT["actor.bn1.running_mean"], nT["actor.bn1.running_var"], n["z1_t"], n["x1_t"],
                       *st["actor1_t"], K.EVAL, eps, mom, unb)
-        mm(t["x1_t"], T["actor.l2.wt"], out=t["z2_t"])
+        mm(n["x1_t"], nT["actor.l2.wt"], n["z2_t"])
         K.bn_relu_head(n["z2_t"], nT["actor.bn2.weight"], nT["actor.bn2.bias"], nT["actor.bn2.running_mean"],
                        nT["actor.bn2.running_var"], n["x2_t"], *st["actor2_t"], K.EVAL, eps, mom, unb,
                        nT["actor.l3.wt"], n["ga_t"], h1)                              # μ'(s') → critic input
         K.lin_bn_relu(s2, nT["critic.l1.wt"], nT["critic.bn1.weight"], nT["critic.bn1.bias"],
                       nT["critic.bn1.running_mean"], nT["critic.bn1.running_var"], n["zc_t"], n["ga_t"],
                       *st["critic1_t"], K.EVAL, eps, mom, unb)
-        mm(t["ga_t"], T["critic.l2.wt"], out=t["u_t"])
+        mm(n["ga_t"], nT["critic.l2.wt"], n["u_t"])
         K.target_value(n["u_t"], nT["critic.l3.wt"], r, c["gamma"], n["y"])
 
         # 2. critic: Adam on mean((Q(s, a) − y)²) + L2, "train" mode (eq. 19, Alg. 1 line 16)
@@ -280,11 +290,11 @@ class FastDDPG:
                       nP["critic.bn1.running_mean"], nP["critic.bn1.running_var"], n["zc"], n["ga"],
                       mu, var, inv, K.TRAIN, eps, mom, unb)
         n["ga"][:, h1:h1 + nu] = a
-        mm(t["ga"], P["critic.l2.wt"], out=t["u"])
+        mm(n["ga"], nP["critic.l2.wt"], n["u"])
         K.critic_head_backward(n["u"], nP["critic.l3.wt"], n["y"], n["g2"], nG["critic.l3.wt"], n["dg2"],
                                ws.loss_scale)                                          # ∂ mean((Q − y)²)/∂Q
-        mm(ws.ga_T, t["dg2"], out=G["critic.l2.wt"])                               # incl. bias row
-        mm(t["dg2"], self._c2_top_t, out=t["dg1"])
+        mm(ws.ga_T, n["dg2"], nG["critic.l2.wt"])                               # incl. bias row
+        mm(n["dg2"], self._c2_top_t, n["dg1"])
         K.relu_bn_backward_lin(n["dg1"], n["ga"], n["zc"], mu, inv, nP["critic.bn1.weight"], n["dzc"],
                                nG["critic.bn1.weight"], nG["critic.bn1.bias"], s, nG["critic.l1.wt"])
         self._adam("critic", self.cfg.critic_lr, c["wd_critic"])                      # + its target (step 4)
@@ -296,20 +306,20 @@ class FastDDPG:
         K.lin_bn_relu(s, nP["actor.l1.wt"], nP["actor.bn1.weight"], nP["actor.bn1.bias"],
                       nP["actor.bn1.running_mean"], nP["actor.bn1.running_var"], n["z1"], n["x1"],
                       *st["actor1"], K.TRAIN, eps, mom, unb)
-        mm(t["x1"], P["actor.l2.wt"], out=t["z2"])
+        mm(n["x1"], nP["actor.l2.wt"], n["z2"])
         K.bn_relu_head(n["z2"], nP["actor.bn2.weight"], nP["actor.bn2.bias"], nP["actor.bn2.running_mean"],
                        nP["actor.bn2.running_var"], n["x2"], *st["actor2"], K.TRAIN, eps, mom, unb,
                        nP["actor.l3.wt"], n["gp"], h1)                                # p → the critic's input
         K.lin_bn_relu(s, nP["critic.l1.wt"], nP["critic.bn1.weight"], nP["critic.bn1.bias"],
                       nP["critic.bn1.running_mean"], nP["critic.bn1.running_var"], n["zcb"], n["gp"],
                       *st["critic1_b"], K.BATCH, eps, mom, unb)
-        mm(t["gp"], P["critic.l2.wt"], out=t["u2"])
+        mm(n["gp"], nP["critic.l2.wt"], n["u2"])
         K.actor_head_backward(n["u2"], nP["critic.l3.wt"], nP["critic.l2.wt"], n["gp"], h1, n["x2"],
                               nP["actor.l3.wt"], nG["actor.l3.wt"], n["dx2"], ws.actor_scale)  # eq. 21
         K.relu_bn_backward(n["dx2"], n["x2"], n["z2"], mu2, inv2, nP["actor.bn2.weight"], n["dz2"],
                            nG["actor.bn2.weight"], nG["actor.bn2.bias"])
-        mm(ws.x1_T, t["dz2"], out=G["actor.l2.wt"])
-        mm(t["dz2"], self._a2_t, out=t["dx1"])
+        mm(ws.x1_T, n["dz2"], nG["actor.l2.wt"])
+        mm(n["dz2"], self._a2_t, n["dx1"])
         K.relu_bn_backward_lin(n["dx1"], n["x1"], n["z1"], mu1, inv1, nP["actor.bn1.weight"], n["dz1"],
                                nG["actor.bn1.weight"], nG["actor.bn1.bias"], s, nG["actor.l1.wt"])
         self._adam("actor", self.cfg.actor_lr, c["wd_actor"])                         # + its target (step 4)
@@ -331,7 +341,28 @@ class FastDDPG:
                     c["beta2"], c["beta2c"], c["adam_eps"], weight_decay, c["tau"])
 
 
-    # --- bf16 products ----------------------------------------------------------------------------
+    # --- the products ------------------------------------------------------------------------------
+    def _mm_portable(self, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+        """``out = a @ b`` on numpy views with the portable kernel; ``b`` a weight or its transpose."""
+        if b.shape[1] > 1 and b.strides[1] != b.itemsize:        # a transposed weight: (W @ aᵀ)ᵀ
+            gemm_nt(a, b.T, out, self._scratch_of("at", a.shape[::-1]), self._scratch_of("ct", out.shape[::-1]))
+        else:
+            gemm(a, b, out)
+
+    def _scratch_of(self, role: str, shape: tuple[int, ...]) -> np.ndarray:
+        key = (role,) + tuple(shape)
+        buf = self._scratch.get(key)
+        if buf is None:
+            buf = self._scratch[key] = np.empty(shape, self._np_dtype)
+        return buf
+
+    @staticmethod
+    def _mm_mkl(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+        torch.mm(torch.from_numpy(a), torch.from_numpy(b), out=torch.from_numpy(out))
+
+    def _mm_bf16_np(self, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+        self._mm_bf16(torch.from_numpy(a), torch.from_numpy(b), torch.from_numpy(out))
+
     def _mm_bf16(self, a: torch.Tensor, b: torch.Tensor, out: torch.Tensor) -> None:
         """``out = a @ b`` with both operands rounded to bfloat16 and the product (accumulated in
         float32 by oneDNN, rounded to bf16) copied into the float32 ``out``."""
@@ -380,7 +411,7 @@ class _Workspace:
         with torch.inference_mode(False):  # ordinary tensors, usable with or without inference mode
             self.t = {k: torch.ones(shape, dtype=dtype) for k, shape in shapes.items()}
         self.n = {k: v.numpy() for k, v in self.t.items()}
-        self.ga_T, self.x1_T = self.t["ga"].t(), self.t["x1"].t()   # for the weight gradients
+        self.ga_T, self.x1_T = self.n["ga"].T, self.n["x1"].T   # for the weight gradients
         f = self.n["y"].dtype.type
         #: (mean, variance, 1/σ) of each batch norm use
         self.stats = {k: tuple(np.zeros(h, f) for _ in range(3)) for k, h in (

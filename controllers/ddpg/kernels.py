@@ -26,34 +26,17 @@ training run — depended on which specialisations numba happened to have compil
 the loops are written so that the long ones vectorise anyway (the reduced index is the outer one).
 
 512-bit vectors: LLVM's tuning for this CPU family prefers 256-bit vectors; on a CPU with
-AVX-512 the kernels are compiled with ``-prefer-256-bit`` (``_wide_vectors``), i.e. with zmm
+AVX-512 the kernels are compiled with ``-prefer-256-bit`` (``controllers.matmul._wide_vectors``), i.e. with zmm
 registers.  Without re-association the vector width cannot change a rounding, so the results are
 bit-identical either way (``tests/test_ddpg.py`` checks a training run against its cached result);
 it is a speed setting only.  An explicit ``NUMBA_CPU_FEATURES`` or ``NUMBA_CPU_NAME`` wins.
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-
-def _wide_vectors() -> None:
-    """Ask numba for 512-bit vectors on an x86 CPU with AVX-512 (see the module docstring); must
-    run before numba compiles or loads anything in this process (numba reads the variable then)."""
-    if "NUMBA_CPU_FEATURES" in os.environ or "NUMBA_CPU_NAME" in os.environ:
-        return      # the user chose (e.g. NUMBA_CPU_NAME=generic for a portable cache)
-    try:
-        import llvmlite.binding as ll
-        features = ll.get_host_cpu_features()
-    except (ImportError, RuntimeError):
-        return
-    if features.get("avx512f", False):
-        os.environ["NUMBA_CPU_FEATURES"] = features.flatten() + ",-prefer-256-bit"
-
-
-_wide_vectors()
-from numba import njit  # noqa: E402  (after _wide_vectors)
+from .. import matmul as _matmul  # noqa: F401  (before numba: it sets numba's vector width, see there)
+from numba import njit  # noqa: E402
 
 __all__ = ["TRAIN", "BATCH", "EVAL", "lin_bn_relu", "bn_relu_head", "target_value", "critic_head_backward",
            "relu_bn_backward", "relu_bn_backward_lin", "actor_head_backward", "adam_lerp", "lerp"]

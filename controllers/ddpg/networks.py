@@ -44,6 +44,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..matmul import matmul
+
 __all__ = ["Actor", "Critic", "setup_torch", "batch_norm", "invert_gradients", "init_networks", "soft_update_",
            "ReferenceDDPG", "Batch", "fold_policy"]
 
@@ -228,12 +230,17 @@ def fold_policy(actor: Mapping[str, torch.Tensor], bn_eps: float, scaling) -> li
             b = actor[f"bn{i}.bias"].to(f) - actor[f"bn{i}.running_mean"].to(f) * k
             Wk = Wt * k
             if i == 1:
-                b = b - sc @ Wk
+                b = b - torch.from_numpy(_mm(sc[None], Wk)[0])
             out.append((Wk.numpy(), b.numpy()))
         W3 = actor["l3.wt"].to(f)
         h2 = W3.shape[0] - 1
-        out.append(((W3[:h2] @ M.T).numpy(), (um + M @ W3[h2]).numpy()))   # u = u_mid + M·z
+        out.append((_mm(W3[:h2], M.T), (um + torch.from_numpy(_mm(W3[h2][None], M.T)[0])).numpy()))  # u = u_mid + M·z
         return out
+
+
+def _mm(a: torch.Tensor, b: torch.Tensor) -> np.ndarray:
+    """``a @ b`` with the portable products (``controllers/matmul.py``), as numpy."""
+    return matmul(np.ascontiguousarray(a.numpy()), np.ascontiguousarray(b.numpy()))
 
 def setup_torch() -> None:
     """One thread (the benchmark's budget) and no denormal floats (they made the products ≈ 8×

@@ -4,7 +4,8 @@
     >>> benchmark_updates(3.0)
     {'updates_per_s_fast': …, 'updates_per_s_reference': …, 'act_us_median': …, …}
 
-``benchmark_precisions`` times fp32 against bf16 products at minibatch 32 and 256 side by side.
+``benchmark_precisions`` times the portable fp32 products against MKL's and bf16 at minibatch 32 and
+256 side by side.
 
 One thread, ``torch.set_flush_denormal(True)``, the paper's networks (400–300, batch norm),
 minibatch 32, the siso sizes (state ⟨y, y_sp⟩, one input); minibatches are drawn from a full
@@ -26,7 +27,7 @@ from .fast import FastDDPG
 from .networks import ReferenceDDPG, fold_policy, setup_torch
 from .replay import ReplayMemory
 
-__all__ = ["benchmark_updates", "benchmark_precisions"]
+__all__ = ["benchmark_updates", "benchmark_precisions", "PRODUCTS"]
 
 
 def _rates(learner, replay: ReplayMemory, seconds: float, batch: int, windows: int = 5) -> list[float]:
@@ -87,33 +88,42 @@ def benchmark_updates(seconds: float = 3.0, *, act_calls: int = 5000) -> dict[st
             **benchmark_precisions(seconds)}
 
 
+#: the product implementations ``benchmark_precisions`` compares: (precision, matmul) per name
+PRODUCTS = {"portable": ("fp32", "portable"), "mkl": ("fp32", "mkl"), "bf16": ("bf16", "portable")}
+
+
 def benchmark_precisions(seconds: float = 3.0, batches: tuple[int, ...] = (32, 256), rounds: int = 3,
                          ns: int = 4, nu: int = 2) -> dict[str, float]:
-    """Updates/s of the fast implementation in fp32 and in bf16 at each minibatch size (the
-    column's sizes: 4 states, 2 inputs), measured side by side: ``rounds`` alternating windows
-    of ``seconds / (2·rounds)`` each, medians; ``bf16_speedup_b<B>`` = bf16 / fp32.  Without
-    bf16 support only fp32 is measured and ``bf16_supported`` is 0."""
+    """Updates/s of the fast implementation with each product implementation (``PRODUCTS``:
+    the portable fp32 kernel, MKL's fp32 ``torch.mm``, bf16 on oneDNN where the CPU has bf16
+    units) at each minibatch size (the column's sizes: 4 states, 2 inputs), measured side by side:
+    ``rounds`` rotating windows of ``seconds / (len·rounds)`` each, medians.
+    ``portable_cost_b<B>`` = MKL's rate / the portable one's (what portability costs);
+    ``bf16_speedup_b<B>`` = bf16 / portable; ``bf16_supported`` 0 or 1."""
     from .fast import bf16_support
-    precisions = ("fp32", "bf16") if bf16_support() is None else ("fp32",)
-    out: dict[str, float] = {"bf16_supported": float(len(precisions) == 2)}
+    names = [n for n in PRODUCTS if n != "bf16" or bf16_support() is None]
+    out: dict[str, float] = {"bf16_supported": float("bf16" in names)}
     gen = torch.Generator().manual_seed(0)
     replay = ReplayMemory(20_000, ns, nu, gen)
     replay.data.copy_(torch.rand(20_000, 2 * ns + nu + 1, generator=gen) * 2 - 1)
     replay.size = 20_000
     for B in batches:
-        learners = {p: FastDDPG(ns, nu, DDPGConfig("paper", precision=p, batch_size=B), torch.Generator().manual_seed(1))
-                    for p in precisions}
+        learners = {n: FastDDPG(ns, nu, DDPGConfig("paper", precision=PRODUCTS[n][0], matmul=PRODUCTS[n][1],
+                                                   batch_size=B), torch.Generator().manual_seed(1))
+                    for n in names}
         for f in learners.values():   # away from the initial weights; buffers allocated
             for _ in range(50):
                 f.update(replay.sample(B))
-        rates: dict[str, list[float]] = {p: [] for p in precisions}
+        rates: dict[str, list[float]] = {n: [] for n in names}
         for r in range(rounds):
-            for p in (precisions if r % 2 == 0 else precisions[::-1]):
-                rates[p].append(float(np.median(_rates(learners[p], replay, seconds / (2 * rounds), B, windows=1))))
-        for p in precisions:
-            out[f"updates_per_s_{p}_b{B}"] = float(np.median(rates[p]))
+            for n in names[r % len(names):] + names[:r % len(names)]:       # rotate the order
+                rates[n].append(float(np.median(_rates(learners[n], replay, seconds / (len(names) * rounds), B,
+                                                       windows=1))))
+        for n in names:
+            out[f"updates_per_s_{n}_b{B}"] = float(np.median(rates[n]))
+        out[f"portable_cost_b{B}"] = out[f"updates_per_s_mkl_b{B}"] / out[f"updates_per_s_portable_b{B}"]
         if "bf16" in rates:
-            out[f"bf16_speedup_b{B}"] = out[f"updates_per_s_bf16_b{B}"] / out[f"updates_per_s_fp32_b{B}"]
+            out[f"bf16_speedup_b{B}"] = out[f"updates_per_s_bf16_b{B}"] / out[f"updates_per_s_portable_b{B}"]
     return out
 
 
