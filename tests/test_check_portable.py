@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 import bench.check as check
-from bench.__main__ import main
+from bench.cli import main
 from bench.experiment import run_benchmark
 
 
@@ -43,7 +43,7 @@ def test_a_perturbed_ddpg_fails_the_check_on_a_cpu_without_its_own_baseline(over
     rc, out = _check_elsewhere(run_dir, tmp_path, monkeypatch, capsys)
     assert "recorded on" in out and "a-cpu-model-without-a-baseline" in out
     if overrides is None:       # the same code and seed: the same bits as the baseline's CPU
-        assert rc == 0 and "check passed" in out and "not counted" not in out, out
+        assert rc == 0 and "check passed" in out and "(learner, not counted)" not in out, out
     else:                       # one hyper-parameter changed: counted, not listed
         assert rc == 1 and "check FAILED" in out and "siso/ddpg/seed0" in out, out
         assert "(learner, not counted)" not in out
