@@ -51,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
                                     "estimated from the cell records of a finished run (--costs-from).")
     _selection_args(pl, cases, ctrls)
     pl.add_argument("--costs-from", default=os.path.join("results", "reference"), metavar="RUN_DIR",
-                    help="run folder whose cell records give the times (default results/reference)")
+                    help="run folder whose cell records give the times (default results/development)")
     pl.add_argument("--cores", type=int, action="append", metavar="N",
                     help="also give the wall time on N cores, by arithmetic (repeatable; default 2 and this machine's)")
     pl.add_argument("--cells", action="store_true", help="list every planned cell id with its estimate")

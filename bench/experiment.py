@@ -575,7 +575,7 @@ def _source_costs(costs_from: str | Path) -> dict[tuple[str, str, str], list[tup
 
 def estimate_cost(cells: list[Cell], costs_from: str | Path) -> pd.DataFrame:
     """What ``cells`` are expected to cost in core-seconds, from the records of a finished run
-    (``costs_from``, e.g. ``results/reference``; its cells hold ``prepare_s`` — the design or
+    (``costs_from``, e.g. ``results/development``; its cells hold ``prepare_s`` — the design or
     training, once per task — and ``wall_s`` — the closed-loop run).  The cells are grouped into
     tasks as a run groups them (:func:`_tasks`: one design per (case, controller, seed), a
     controller that learns online on a case with plant changes prepared per cell); a task costs

@@ -17,7 +17,6 @@ from typing import Any, NamedTuple
 import numpy as np
 import pandas as pd
 
-from controllers.ddpg.config import DDPGConfig, changes_from_table1
 from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED, REGISTRY
 
 from .check import with_scenario
@@ -136,12 +135,17 @@ def _example(case: Any) -> int:
     return int(m.group(1))
 
 
+def _ddpg_config() -> type:
+    """The paper's agent's configuration class, read from the controller registry."""
+    return REGISTRY[PAPER_AGENT].cls().config_class
+
+
 def _run_settings(cfg: dict[str, Any] | None, default: str) -> tuple[str, dict[str, Any]]:
     """The DDPG profile of a run from its ``config.json`` (``ddpg_profile``, else ``budgets`` — the
     profile whose budgets a bench profile gives its controllers —, else ``profile``, else
     ``default``) and the DDPG fields the run set on top (``overrides``, ``controller_config``)."""
     cfg = cfg or {}
-    fields = set(DDPGConfig.__dataclass_fields__) - {"profile", "seed"}
+    fields = set(_ddpg_config().__dataclass_fields__) - {"profile", "seed"}
     over = {k: v for k, v in (cfg.get("overrides") or {}).items() if k in fields}
     over.update({k: v for k, v in ((cfg.get("controller_config") or {}).get(PAPER_AGENT) or {}).items() if k in fields})
     return str(cfg.get("ddpg_profile") or cfg.get("budgets") or cfg.get("profile") or default), over
@@ -150,8 +154,9 @@ def _run_settings(cfg: dict[str, Any] | None, default: str) -> tuple[str, dict[s
 def _setting(case: Any, profile: str, overrides: dict[str, Any]) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """The paper's agent on ``case`` under ``profile`` and ``overrides``: the reward it uses, its
     changes from Table 1 (``changes_from_table1``) and those of them not made on every case."""
+    DDPGConfig = _ddpg_config()
     cfg = DDPGConfig.for_case(case, profile, **overrides)
-    changed, common = changes_from_table1(cfg), changes_from_table1(DDPGConfig(profile, **overrides))
+    changed, common = cfg.changes_from_table1(), DDPGConfig(profile, **overrides).changes_from_table1()
     return cfg.reward or case.reward, changed, {k: v for k, v in changed.items() if common.get(k) != v}
 
 
@@ -230,7 +235,7 @@ def _claims_table(df: pd.DataFrame, cfg: dict[str, Any] | None = None, paper: pd
             (p_label, p_cell), (s_label, s_cell) = _judge(paper, case, claim, *table1), _judge(df, case, claim, *main)
             rows.append(f"| {case.paper[0]} (`{case.name}`) | {claim.says} (l. {claim.line}) | {p_cell} | {s_cell} "
                         f"| {_why(case, claim, p_label, s_label, table1, main)} |")
-    common = changes_from_table1(DDPGConfig(main[0], **main[1]))
+    common = _ddpg_config()(main[0], **main[1]).changes_from_table1()
     note = (f"Labels: DDPG (`{PAPER_AGENT}`) tracks when its offset/ε on the fixed evaluation scenario, mean over "
             f"seeds, is ≤ {HOLD:g}; on the case with a plant change, when every seed learns and recovers and the mean "
             "times are within the paper's. **agrees**: the run does what the paper reports for that reward — it tracks "

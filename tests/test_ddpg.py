@@ -661,7 +661,7 @@ def test_for_case_applies_the_variant_values_of_a_case_profile():
 def test_changes_from_table1_are_those_of_the_config_used():
     assert changes_from_table1(DDPGConfig()) == {}
     std = changes_from_table1(DDPGConfig.for_case("mimo", "standard", seed=2, cache_dir="/tmp/agents"))
-    # as the committed standard run's record (results/reference/cells/mimo__ddpg__seed*.json)
+    # as the committed standard run's record (results/development/cells/mimo__ddpg__seed*.json)
     assert std == {"action_basis": ("box", "svd"), "batch_size": (32, 256), "critic_lr": (1e-4, 1e-3),
                    "gamma": (0.99, 0.95), "online_fresh_replay": (False, True), "online_noise_sigma": (None, 0.05),
                    "online_updates_per_step": (1, 10), "select_every": (0, 10_000),

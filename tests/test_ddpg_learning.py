@@ -48,7 +48,7 @@ def _run(case_name: str, seed: int, **cfg) -> tuple[dict, dict]:
     return info, m
 
 
-#: Committed standard run (``results/reference``), offset/ε for seeds 0–2: siso 1.54 (mean);
+#: Committed standard run (``results/development``), offset/ε for seeds 0–2: siso 1.54 (mean);
 #: mimo 0.62, 0.92, 0.47 (mean 0.67; actions along the singular directions of the nominal
 #: steady-state gain, critic Adam rate 1e−3, minibatch 256, checkpoint selection on training
 #: episodes, γ = 0.95, input clip).  With per-input actions and the same profile mimo missed:

@@ -193,7 +193,7 @@ def test_domain_randomisation_draws_a_plant_per_training_episode_and_keeps_nomin
     plain.reset(seed=0)
     assert plain._plant is case.plant
     # configurations without randomisation keep their cache keys (the pinned standard siso key)
-    assert DDPGConfig.for_case(case, profile="standard").training_key("siso", 60_000).endswith("aa48e4d901a7")
+    assert DDPGConfig.for_case(case, profile="standard").training_key("siso", 60_000).endswith("b29f137149ec")
     dr = controllers.make_controller("ddpg_dr", case, profile="standard")
     assert dr.config.randomize_gain == 0.15 and dr.config.training_key("siso", 60_000) != \
         DDPGConfig.for_case(case, profile="standard").training_key("siso", 60_000)

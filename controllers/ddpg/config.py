@@ -325,6 +325,11 @@ class DDPGConfig:
         h = hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:12]
         return f"ddpg_{case}_seed{self.seed}_{h}"
 
+    def changes_from_table1(self) -> dict[str, tuple[Any, Any]]:
+        """:func:`changes_from_table1` of this configuration (for callers that reach the class
+        through the controller registry)."""
+        return changes_from_table1(self)
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["hidden"] = list(self.hidden)
