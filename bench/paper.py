@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pandas as pd
 
-from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED, REGISTRY
+from controllers.registry import PAPER_AGENT, PAPER_AGENT_PRETRAINED, REGISTRY, paper_agent_config
 
 from .check import with_scenario
 from .experiment import load_records
@@ -136,8 +136,8 @@ def _example(case: Any) -> int:
 
 
 def _ddpg_config() -> type:
-    """The paper's agent's configuration class, read from the controller registry."""
-    return REGISTRY[PAPER_AGENT].cls().config_class
+    """The paper's agent's configuration class (``controllers.registry.paper_agent_config``)."""
+    return paper_agent_config()
 
 
 def _run_settings(cfg: dict[str, Any] | None, default: str) -> tuple[str, dict[str, Any]]:

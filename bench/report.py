@@ -214,6 +214,29 @@ def aggregate_lines(agg: Aggregates | None, run_dir: Path) -> list[str]:
     return lines
 
 
+def cpu_line(records: list[dict[str, Any]]) -> str:
+    """Which CPU models ran the cells, per controller (from each record's ``cpu``), and what that
+    means for the timing columns, which compare only within one model."""
+    by_cpu: dict[str, dict[str, int]] = {}
+    for rec in records:
+        ctrl = str(rec.get("cell", {}).get("controller", "?"))
+        cpu = str(rec.get("cpu") or "unrecorded")
+        by_cpu.setdefault(cpu, {}).setdefault(ctrl, 0)
+        by_cpu[cpu][ctrl] += 1
+    if not by_cpu:
+        return "CPU models: no finished cells."
+    if set(by_cpu) == {"unrecorded"}:
+        return "CPU model: not recorded in these cells' records."
+    if len(by_cpu) == 1:
+        (cpu, ctrls), = by_cpu.items()
+        return f"CPU model: every cell ran on `{cpu}` ({sum(ctrls.values())} cells); the timings are that model's."
+    parts = [f"`{cpu}` {sum(c.values())} cells ({', '.join(f'{k} {v}' for k, v in sorted(c.items()))})"
+             for cpu, c in sorted(by_cpu.items(), key=lambda kv: -sum(kv[1].values()))]
+    return ("CPU models: " + "; ".join(parts) + ". The cells come from more than one CPU model: a timing "
+            "column (act µs, training seconds) compares only rows of one model — `python -m bench perf` "
+            "times every controller side by side on one machine.")
+
+
 def write_summary(run_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
     everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))
@@ -223,7 +246,7 @@ def write_summary(run_dir: str | Path) -> Path:
     tables = summary_tables(df)
     lines = [f"# Benchmark summary — profile `{cfg.get('profile')}`", "",
              f"{cfg.get('profile_description', '')} Code version `{cfg.get('code_version', 'unknown')}`.", "",
-             describe(cfg), ""]
+             describe(cfg), "", cpu_line(load_records(run_dir)), ""]
     lines += aggregate_lines(aggregates(everything), run_dir)
     lines += [
              "Tables per case (below): each entry is the mean over seeds [95 % bootstrap CI]; for the learning "

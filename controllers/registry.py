@@ -200,7 +200,8 @@ register_controller("pid", "controllers.pid:PIDController")
 register_controller("lmpc", "controllers.mpc:LinearMPC")
 register_controller("nmpc", "controllers.mpc:NonlinearMPC")
 #: the paper's agent and its case-4 variant pretrained offline (the paper reproduction report's rows)
-PAPER_AGENT = register_controller("ddpg", "controllers.ddpg:DDPGController").name
+PAPER_AGENT_TARGET = "controllers.ddpg:DDPGController"
+PAPER_AGENT = register_controller("ddpg", PAPER_AGENT_TARGET).name
 PAPER_AGENT_PRETRAINED = register_controller("ddpg_pretrained", "controllers.ddpg:DDPGController",
                                              options={"variant": "pretrained"}, color="tab:orange",
                                              needs_pretrain_case=True).name
@@ -220,6 +221,14 @@ register_controller("sac", "controllers.sb3:SB3Controller", options={"algo": "SA
                     color="magenta", suites=("drl",))
 register_controller("sb3_ddpg", "controllers.sb3:SB3Controller", options={"algo": "DDPG"}, label="DDPG (SB3)",
                     color="darkgoldenrod", suites=("drl",))
+
+
+
+def paper_agent_config() -> type:
+    """The configuration class of the paper's agent (Table 1 and the profiles: what the paper
+    reproduction report compares with), whatever entry ``PAPER_AGENT`` names at run time."""
+    return _import_class(PAPER_AGENT_TARGET).config_class
+
 
 #: the names registered by this module (everything else was added at run time: a user's
 #: ``module:Class`` or a ``family:ARG`` entry — the bench records those in the run folder)

@@ -194,3 +194,12 @@ def test_summary_and_paper_report_have_the_aggregate_tables(fake_run, tmp_path):
     assert re.search(rf"^\| {PAPER_AGENT} \| [a-z_]+ \| 2 \| 3, 3 \| ", head, re.M)
     firsts = re.findall(r"^\| ([^ |]+) \| [^ |]+ \| \d+ \| \d+, \d+ \|", head, re.M)     # the P(A better than B) rows
     assert firsts and set(firsts) <= {PAPER_AGENT, PAPER_AGENT_PRETRAINED}
+
+
+def test_the_summary_names_the_cpu_models_of_its_cells():
+    from bench.report import cpu_line
+    rec = lambda ctrl, cpu: {"cell": {"controller": ctrl}, "cpu": cpu}   # noqa: E731
+    assert "every cell ran on `znver3` (2 cells)" in cpu_line([rec("pid", "znver3"), rec("ddpg", "znver3")])
+    mixed = cpu_line([rec("pid", "znver3"), rec("td3", "znver5"), rec("ddpg", "znver3")])
+    assert "`znver3` 2 cells (ddpg 1, pid 1); `znver5` 1 cells (td3 1)" in mixed and "compares only rows of one model" in mixed
+    assert "not recorded" in cpu_line([{"cell": {"controller": "pid"}}])
