@@ -147,6 +147,9 @@ class SB3Config:
     normalize_actions: bool = True    # train on the [−1, 1] action box (env normalize_actions); False: physical
                                       #   units (SB3's TD3/SAC/DDPG rescale to the box themselves; same algorithm,
                                       #   different float rounding — see the module docstring)
+    matmul: str = "portable"          # the networks' products: "portable" (controllers/matmul.py, the same bits on
+                                      #   every x86-64 CPU; controllers/sb3/portable.py) | "mkl" (torch's nn.Linear,
+                                      #   MKL's kernel for this CPU model: a host-specific opt-in)
     cache_dir: str | None = None      # reuse/save trained models here (SB3 zip + JSON record), keyed by training_key
 
     def __post_init__(self) -> None:
@@ -171,6 +174,8 @@ class SB3Config:
                 raise ValueError(f"action_noise_sigma must be ≥ 0 or None, got {self.action_noise_sigma!r}")
             if not self.off_policy:
                 raise ValueError(f"action_noise_sigma applies to off-policy algorithms only, not {self.algo}")
+        if self.matmul not in ("portable", "mkl"):
+            raise ValueError(f"matmul={self.matmul!r} is unknown; allowed: ['mkl', 'portable']")
         if self.reward is not None and self.reward not in ("linear", "polar", "case"):
             raise ValueError(f"reward={self.reward!r} is unknown; allowed: ['case', 'linear', 'polar', None]")
 

@@ -37,6 +37,12 @@ class SB3Controller(Controller):
     name = "sb3"
     config_class = SB3Config
     deterministic = False
+    #: with the default products (``matmul="portable"``: the networks' products in training and
+    #: acting through controllers/matmul.py, tanh/exp of the act path from libm) training and
+    #: evaluation give the same bits on every x86-64 CPU model with AVX2+FMA; ``matmul="mkl"`` is a
+    #: host-specific opt-in.  What stays with ATen (element-wise ops, random normals):
+    #: controllers/sb3/portable.py
+    cpu_independent = True
     learns_online = False
 
     def __init__(self, case: Any, config: SB3Config | None = None) -> None:

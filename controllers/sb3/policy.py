@@ -13,21 +13,34 @@ what ``model.predict(obs, deterministic=True)`` returns (to float rounding, ≈ 
 Observations are cast to float32 as SB3 does (``preprocess_obs``, no scaling for a flat Box) and
 the layers run in float64.  Policies with gSDE, images or another feature extractor than
 ``FlattenExtractor`` are refused (``ValueError``).
+
+The same bits on every x86-64 CPU: the products go through ``controllers.matmul`` (one fused
+multiply–add chain per element, not OpenBLAS, which picks its kernel by CPU model) and tanh,
+exp and expm1 are libm's, element by element (``math``; numpy's SIMD loops for them have
+AVX-512-specific code); the rest is exact element-wise arithmetic (max, +, ×, clip).
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import numpy as np
 
+from ..matmul import gemm
+
 __all__ = ["NumpyPolicy", "from_model"]
+
+def _elementwise(f: Callable[[float], float]) -> Callable[[np.ndarray], np.ndarray]:
+    """``f`` (a libm function of :mod:`math`) applied to each element of a 1-D float64 array."""
+    return lambda h: np.array([f(v) for v in h.tolist()], dtype=np.float64)
+
 
 _ACTIVATIONS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "ReLU": lambda h: np.maximum(h, 0.0),
-    "Tanh": np.tanh,
+    "Tanh": _elementwise(math.tanh),
     "Identity": lambda h: h,
-    "Sigmoid": lambda h: 1.0 / (1.0 + np.exp(-h)),
-    "ELU": lambda h: np.where(h > 0, h, np.expm1(np.minimum(h, 0.0))),
+    "Sigmoid": _elementwise(lambda v: 1.0 / (1.0 + math.exp(-v))),
+    "ELU": _elementwise(lambda v: v if v > 0 else math.expm1(v)),
     "LeakyReLU": lambda h: np.where(h > 0, h, 0.01 * h),
 }
 
@@ -40,7 +53,8 @@ class NumpyPolicy:
         self.layers = layers            # (W (out, in), b) affine layers or activation names, in order
         self.low, self.high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
         self.squash = squash            # True: output in [−1, 1], unscaled to the Box; False: clipped to it
-        # fuse each affine layer with the activations that follow it (in place where numpy allows)
+        # fuse each affine layer with the activations that follow it; the weights are kept
+        # transposed (in, out), so ``h (1, in) @ Wᵀ`` runs on full vector tiles
         self._dense: list[tuple[np.ndarray, np.ndarray, list[str]]] = []
         for layer in layers:
             if isinstance(layer, str):
@@ -48,7 +62,8 @@ class NumpyPolicy:
                     raise ValueError(f"an SB3 policy that starts with {layer} is not exported to numpy")
                 self._dense[-1][2].append(layer)
             else:
-                self._dense.append((layer[0], layer[1], []))
+                W = np.asarray(layer[0], dtype=np.float64)
+                self._dense.append((np.ascontiguousarray(W.T), np.asarray(layer[1], dtype=np.float64), []))
 
     @property
     def n_in(self) -> int:
@@ -56,17 +71,19 @@ class NumpyPolicy:
         return first[0].shape[1]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        h = np.asarray(obs, dtype=np.float32).astype(np.float64).reshape(-1)
-        for W, b, acts in self._dense:
-            h = W @ h
+        h = np.asarray(obs, dtype=np.float32).astype(np.float64).reshape(1, -1)
+        for Wt, b, acts in self._dense:
+            y = np.empty((1, Wt.shape[1]), np.float64)
+            gemm(h, Wt, y)
+            h = y[0]
             h += b
             for a in acts:
                 if a == "ReLU":
                     np.maximum(h, 0.0, out=h)
-                elif a == "Tanh":
-                    np.tanh(h, out=h)
                 else:
                     h = _ACTIVATIONS[a](h)
+            h = h.reshape(1, -1)
+        h = h[0]
         if self.squash:
             return self.low + 0.5 * (h + 1.0) * (self.high - self.low)
         return np.clip(h, self.low, self.high)

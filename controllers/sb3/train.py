@@ -46,14 +46,20 @@ def env_settings(env: Any) -> dict[str, Any]:
 
 
 def build_model(cfg: SB3Config, env: Any):
-    """An untrained SB3 model: SB3's defaults except ``changes_from_sb3_defaults(cfg)``."""
+    """An untrained SB3 model: SB3's defaults except ``changes_from_sb3_defaults(cfg)``; with
+    ``matmul="portable"`` (the default) its linear layers run on the portable products
+    (:mod:`controllers.sb3.portable`)."""
     cls = algorithm_class(cfg.algo)
     kwargs: dict[str, Any] = {"policy_kwargs": cfg.policy_kwargs(), "seed": cfg.seed, "device": "cpu", "verbose": 0}
     if cfg.noise_sigma is not None:
         from stable_baselines3.common.noise import NormalActionNoise
         n = env.action_space.shape[0]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n), cfg.noise_sigma * np.ones(n))
-    return cls("MlpPolicy", env, **kwargs)
+    model = cls("MlpPolicy", env, **kwargs)
+    if cfg.matmul == "portable":
+        from .portable import portable
+        portable(model.policy)
+    return model
 
 
 def train_model(case: Any, cfg: SB3Config, steps: int, *, progress: bool = False, desc: str = "sb3"):
@@ -150,6 +156,9 @@ def load_cached(cache_dir: str, key: str, cfg: SB3Config, who: str):
         if meta.get("key") != key or meta.get("sha256") != _sha256(zpath):
             raise ValueError("its zip does not match the recorded SHA-256")
         model = algorithm_class(cfg.algo).load(zpath, device="cpu")
+        if cfg.matmul == "portable":
+            from .portable import portable
+            portable(model.policy)
     except Exception as exc:   # any bad entry: set aside, train again (never fatal)
         stamp = f".invalid.{time.strftime('%Y%m%dT%H%M%S')}.{os.getpid()}"
         for p in (zpath, jpath):
