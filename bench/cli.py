@@ -43,6 +43,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="local: a process pool (default); ray: Ray tasks (a local instance, or --address)")
     r.add_argument("--address", default=None, help="Ray cluster address (e.g. HOST:6379 after `ray start --head`)")
     r.add_argument("--no-report", action="store_true", help="skip summary.md and figures")
+    changed = r.add_mutually_exclusive_group()
+    changed.add_argument("--rerun-changed", action="store_true",
+                         help="set aside and rerun finished cells made by another code version or configuration "
+                              "(bench/versions.py; default: refuse to resume such a folder)")
+    changed.add_argument("--keep-changed", action="store_true",
+                         help="keep finished cells made by another code version or configuration (the summary lists "
+                              "the versions)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
     pl = sub.add_parser("plan", help="list the cells a run would plan, their seeds and estimated CPU-hours",
@@ -136,10 +143,16 @@ def _check_split(run_dir: Path) -> None:
 
 
 def _run_folder(path: str) -> Path:
+    """A run folder to read, its config.json validated (one line for anything else)."""
     from .experiment import is_run_folder
+    from .runfolder import read_config
     p = Path(path)
     if not is_run_folder(p):
         raise UsageError(f"{path} is not a run folder (expected config.json and cells/)")
+    try:
+        read_config(p)
+    except RunFolderError as exc:
+        raise UsageError(str(exc)) from None
     return p
 
 
@@ -156,7 +169,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     try:
         res = run_benchmark(a.profile, out, **selection, jobs=a.jobs, progress=not a.quiet,
                             executor=a.executor, address=a.address,
-                            overrides={"budget_scale": a.budget_scale} if a.budget_scale is not None else None)
+                            overrides={"budget_scale": a.budget_scale} if a.budget_scale is not None else None,
+                            on_change="rerun" if a.rerun_changed else "keep" if a.keep_changed else "refuse")
     except ValueError as exc:   # RunFolderError, or a selection that plans no cells
         raise UsageError(str(exc)) from None
     if not a.no_report:

@@ -6,9 +6,11 @@ why), and holds the folder's lock so that no second process writes into it.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
+import shutil
 import sys
 import time
 import traceback
@@ -22,8 +24,8 @@ import pandas as pd
 
 from .check import host_cpu
 from .io import atomic_write_json, atomic_write_text, read_json, to_jsonable
-from .runfolder import (RunFolderError, clean_temporaries, locked, record_path, scan_cells, set_aside, sha256_file,
-                        trajectory_path)
+from .runfolder import (RunFolderError, clean_temporaries, config_digest, locked, read_config, record_path,
+                        scan_cells, seal_record, set_aside, sha256_file, trajectory_path)
 from .profiles import Profile, case_names, controller_entry, controllers_for_case, get_profile
 from .protocol import seeds_split, split_label
 
@@ -81,7 +83,7 @@ def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers
     as :meth:`Profile.seed_count` gives (the reference profile: 10 or 5 by registry role), or
     ``seeds`` for every controller."""
     import plants
-    from plants.scenarios import make_world, parse_scenario, scenario_names
+    from plants.scenarios import canonical_scenario, make_world, parse_scenario, scenario_names
     from controllers.registry import REGISTRY
     known = case_names()
     if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
@@ -90,7 +92,8 @@ def plan_cells(profile: Profile, cases: Iterable[str] | None = None, controllers
     chosen: dict[str, list[str]] | None = None
     if scenarios:
         chosen = {}
-        for name in dict.fromkeys(scenarios):
+        # one spelling per scenario (siso/noise-1.0 is siso/noise-1): files and records use the canonical one
+        for name in dict.fromkeys(canonical_scenario(n) for n in scenarios):
             case, _, _ = parse_scenario(name)
             make_world(name, 0)  # a level the family refuses (e.g. det K flips) fails here, before anything runs
             tag = name.split("/", 1)[1]
@@ -198,13 +201,16 @@ def run_cell(cell: Cell, profile_name: "Profile | str", out: str, prepared: tupl
             metrics[k] = float(v)
     tpath = trajectory_path(Path(out), cell.id)
     traj.save(str(tpath))
+    from .versions import code_version
     record = {"cell": cell.__dict__, "metrics": metrics, "prepare": prep, "describe": _describe(ctrl),
               "wall_s": time.perf_counter() - t0, "cpu": host_cpu(),
+              "code_version": code_version(cell.controller), "config_hash": cell_config_hash(cell, profile),
               "trajectory": {"file": tpath.relative_to(out).as_posix(), "sha256": sha256_file(tpath)}}
     if cell.scenario != NOMINAL:
         record.update(slim_scenario_record(cell, record))
         record["infeasible_segments"] = list(getattr(world, "infeasible", ()))
-    atomic_write_json(record_path(Path(out), cell.id), record)   # last: the cell is finished now
+    # the cell (its key), code version and configuration hash are inside the record's checksum
+    atomic_write_json(record_path(Path(out), cell.id), seal_record(to_jsonable(record)))   # last: finished now
     err = Path(out) / "errors" / f"{cell.id}.txt"
     if err.exists():
         err.unlink()
@@ -216,6 +222,15 @@ def slim_scenario_record(cell: Cell, record: dict[str, Any]) -> dict[str, Any]:
     names that cell instead of repeating the design record and learning curve."""
     nominal = Cell(cell.case, cell.controller, cell.seed).id
     return {"prepare": {"same_as": nominal}, "describe": {"same_as": nominal}}
+
+
+def cell_config_hash(cell: Cell, profile: Profile) -> str:
+    """The hash of what configures the cell's controller: its registry target and options and the
+    profile's configuration for it (seed included) — :func:`bench.versions.config_hash`."""
+    from .versions import config_hash
+    e = controller_entry(cell.controller)
+    return config_hash({"target": e.target, "options": dict(e.options),
+                        "config": profile.controller_config(cell.controller, cell.seed)})
 
 
 def prepare_cell(cell: Cell, profile: Profile, out: str | Path | None) -> tuple[Any, float]:
@@ -273,7 +288,9 @@ def _worker(cells: list[Cell], profile_name: "Profile | str", out: str,
     except Exception:
         return [(c, traceback.format_exc()) for c in cells]
     profile = _as_profile(profile_name)
+    marker = _marker_path(out, os.getpid())
     for cell in cells:
+        _write_marker(marker, cell, cells)
         try:
             if prepared is None or getattr(prepared[0], "learns_online", False):
                 prepared = prepare_cell(cell, profile, out)
@@ -282,7 +299,120 @@ def _worker(cells: list[Cell], profile_name: "Profile | str", out: str,
         except Exception:
             prepared = None   # its state may be broken: the next cell builds a fresh one
             results.append((cell, traceback.format_exc()))
+    with contextlib.suppress(OSError):
+        marker.unlink()
     return results
+
+
+#: ``<run>/.workers/<pid>.json``: the task a worker process is running and its current cell, so
+#: that the driver can name the cells of a worker that died or was interrupted (removed at the
+#: task's end and by every run's start)
+WORKERS_DIR = ".workers"
+
+
+def _marker_path(out: str | Path, pid: int) -> Path:
+    return Path(out) / WORKERS_DIR / f"{pid}.json"
+
+
+def _write_marker(marker: Path, cell: Cell, task: list[Cell]) -> None:
+    with contextlib.suppress(OSError):   # a marker is a help for messages, never a reason to fail
+        marker.parent.mkdir(exist_ok=True)
+        marker.write_text(json.dumps({"cell": cell.id, "task": [c.id for c in task]}))
+
+
+def _read_marker(out: str | Path, pid: int) -> dict[str, Any] | None:
+    try:
+        m = json.loads(_marker_path(out, pid).read_text())
+    except (OSError, ValueError):
+        return None
+    return m if isinstance(m, dict) and isinstance(m.get("task"), list) else None
+
+
+def _signal_text(exitcode: int | None) -> str:
+    import signal
+    if exitcode is None:
+        return "no exit status"
+    if exitcode < 0:
+        try:
+            return f"signal {signal.Signals(-exitcode).name}"
+        except ValueError:
+            return f"signal {-exitcode}"
+    return f"exit status {exitcode}"
+
+
+def _stop_processes(procs: dict[int, Any]) -> None:
+    """Kill a pool's worker processes at once (every file they write is atomic, so a kill leaves
+    the old file or the new one) and reap them."""
+    for proc in procs.values():
+        with contextlib.suppress(Exception):
+            proc.kill()
+    for proc in procs.values():
+        with contextlib.suppress(Exception):
+            proc.join(5)
+
+
+def _run_pool(tasks: list[list[Cell]], profile: Profile, out: Path, external: dict[str, str], jobs: int,
+              tick: Any) -> None:
+    """Run ``tasks`` on a process pool of ``jobs`` workers, handing every cell's outcome to
+    ``tick(cell, err)``.  A worker that dies (killed by a signal, e.g. the OOM killer) fails the
+    unfinished cells of its task, with the signal, and the run goes on with a fresh pool for the
+    other tasks.  On an interrupt (SIGINT/SIGTERM) the queued tasks are dropped and the workers
+    killed at once; the cells that were running are printed."""
+    from concurrent.futures.process import BrokenProcessPool
+    remaining = list(tasks)
+    while remaining:
+        pool = ProcessPoolExecutor(max_workers=jobs, initializer=_die_with_parent, initargs=(os.getpid(),))
+        futs = {pool.submit(_worker, t, profile, str(out), external): t for t in remaining}
+        procs = pool._processes   # pid -> Process (the exit codes name a dead worker's signal)
+        remaining, broken = [], []
+        pending = set(futs)
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    try:
+                        results = fut.result()
+                    except BrokenProcessPool:
+                        broken.append(futs[fut])
+                        continue
+                    for cell, err in results:
+                        tick(cell, err)
+        except BaseException:
+            running = [m["cell"] for pid in list(procs) if (m := _read_marker(out, pid)) and "cell" in m]
+            queued = sum(len(futs[f]) for f in pending if not f.running())
+            for fut in pending:
+                fut.cancel()
+            _stop_processes(dict(procs))
+            pool.shutdown(wait=True, cancel_futures=True)
+            print(f"\ninterrupted: {len(running)} running cells stopped ({', '.join(running) or 'none'}), "
+                  f"{queued} queued cells not started", file=sys.stderr)
+            raise
+        pool.shutdown(wait=True)
+        if not broken:
+            break
+        finished = finished_cells(out)
+        dead = {pid: proc.exitcode for pid, proc in dict(procs).items()
+                if proc.exitcode not in (None, 0) and proc.exitcode != -15}   # -15: the pool's own terminate()
+        culprit: set[str] = set()
+        for pid, code in dead.items():
+            m = _read_marker(out, pid)
+            with contextlib.suppress(OSError):
+                _marker_path(out, pid).unlink()
+            if m is None:
+                continue
+            culprit |= set(m["task"])
+            for task in broken:
+                for cell in task:
+                    if cell.id in m["task"] and cell.id not in finished:
+                        tick(cell, f"worker process {pid} died ({_signal_text(code)}) while running task "
+                                   f"{m['task'][0]}… (cell {m.get('cell')}); e.g. killed by the out-of-memory killer\n")
+        for task in broken:
+            left = [c for c in task if c.id not in finished and c.id not in culprit]
+            if not culprit:   # the dead worker is unknown: fail everything rather than loop
+                for cell in left:
+                    tick(cell, "a worker process of the pool died and its task is unknown\n")
+            elif left:
+                remaining.append(left)
 
 
 def _as_profile(profile: Profile | str) -> Profile:
@@ -314,6 +444,10 @@ def _die_with_parent(parent: int) -> None:
     import ctypes
     import signal
     import threading
+    # the driver handles SIGINT/SIGTERM (it kills its workers at once): a worker ignores a Ctrl-C
+    # sent to the whole process group, and dies on SIGTERM as a process does by default
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
@@ -334,10 +468,7 @@ def _check_folder(out: Path, profile: Profile) -> None:
     if out.exists() and not out.is_dir():
         raise RunFolderError(f"--out {out} exists and is not a folder")
     if cfg_path.exists():
-        try:
-            cfg = read_json(cfg_path)
-        except (OSError, json.JSONDecodeError) as exc:
-            raise RunFolderError(f"{cfg_path} is not a readable run configuration: {exc}") from exc
+        cfg = read_config(out)
         if cfg.get("profile") != profile.name:
             raise RunFolderError(
                 f"{out} holds a run of profile {cfg.get('profile')!r}; use another --out for profile {profile.name!r}")
@@ -356,9 +487,17 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
                   controllers: Iterable[str] | None = None, seeds: int | None = None, jobs: int | None = None,
                   progress: bool = True, scenarios: Iterable[str] | None = None,
                   suite: str = "nominal", executor: str = "local", address: str | None = None,
-                  overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+                  overrides: dict[str, Any] | None = None, on_change: str = "refuse") -> dict[str, Any]:
     """Run (or resume) the selected cells into ``out``; then write metrics.csv.  Returns a summary
-    ``{"ran": n, "skipped": n, "failed": [...], "wall_s": s}``."""
+    ``{"ran": n, "skipped": n, "failed": [...], "wall_s": s, "changed": n, "interrupted": [...]}``.
+
+    ``on_change``: what to do with finished cells of the selection whose code version or
+    configuration hash differs from the current one (:mod:`bench.versions`): ``"refuse"`` (one-line
+    ``RunFolderError``, nothing written), ``"rerun"`` (set aside to ``invalid/`` and rerun) or
+    ``"keep"`` (kept; the summary lists the versions).  Records without a version (written before
+    versions were recorded) are kept and counted as "version unrecorded"."""
+    if on_change not in ON_CHANGE:
+        raise RunFolderError(f"unknown on_change {on_change!r}; allowed: {list(ON_CHANGE)}")
     profile = get_profile(profile_name)
     if overrides:  # e.g. --budget-scale: a profile of its own, so that the run folder says so
         profile = profile.with_overrides(overrides)
@@ -381,15 +520,68 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     elif address is not None:
         raise RunFolderError("--address goes with --executor ray")
     with locked(out):
-        return _run_locked(profile, cells, out, jobs, progress, executor, address)
+        return _run_locked(profile, cells, out, jobs, progress, executor, address, on_change)
+
+
+#: the choices of ``run_benchmark(on_change=…)`` (``bench run --rerun-changed`` / ``--keep-changed``)
+ON_CHANGE = ("refuse", "rerun", "keep")
+
+
+def changed_cells(cells: list[Cell], status: dict[str, Any], profile: Profile) -> dict[str, str]:
+    """``{cell id: why}`` of the finished cells whose record names another code version or
+    configuration hash than the current ones (records without a version are not listed)."""
+    from .versions import code_version
+    out: dict[str, str] = {}
+    for c in cells:
+        st = status[c.id]
+        if not st.finished or "code_version" not in st.record:
+            continue
+        now, was = code_version(c.controller), st.record.get("code_version")
+        if was != now:
+            out[c.id] = f"code version {was} (now {now})"
+        elif st.record.get("config_hash") != cell_config_hash(c, profile):
+            out[c.id] = f"configuration {st.record.get('config_hash')} (now {cell_config_hash(c, profile)})"
+    return out
+
+
+def _changed_line(out: Path, changed: dict[str, str]) -> str:
+    per: dict[str, int] = {}
+    for cid in changed:
+        ctrl = cid.split("__")[1]
+        per[ctrl] = per.get(ctrl, 0) + 1
+    first = next(iter(changed.items()))
+    return (f"{out}: {len(changed)} finished cells were made by other code or configuration than now ("
+            + ", ".join(f"{k} {v}" for k, v in sorted(per.items())) + f"; e.g. {first[0]}: {first[1]}); "
+            "rerun them with --rerun-changed, keep them with --keep-changed, or use another --out")
+
+
+def _adopt_unhashed(out: Path) -> dict[str, str]:
+    """The records in ``cells/`` from before records carried a checksum that check out now,
+    ``{cell id: file SHA-256}`` (listed in config.json once, see :mod:`bench.runfolder`)."""
+    from .runfolder import cell_status
+    d = out / "cells"
+    listed = {}
+    for p in sorted(d.glob("*.json")) if d.is_dir() else []:
+        st = cell_status(out, p.stem, True, None)
+        if st.finished and "record_sha256" not in st.record:
+            listed[p.stem] = sha256_file(p)
+    return listed
 
 
 def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None, progress: bool,
-                executor: str = "local", address: str | None = None) -> dict[str, Any]:
+                executor: str = "local", address: str | None = None, on_change: str = "refuse") -> dict[str, Any]:
+    from .versions import code_version
     clean_temporaries(out)
+    shutil.rmtree(out / WORKERS_DIR, ignore_errors=True)   # markers of a killed run
     (out / "cells").mkdir(exist_ok=True)
     cfg_path = out / "config.json"
-    cfg = read_json(cfg_path) if cfg_path.exists() else {"profile": profile.name, "cells": []}
+    cfg = read_config(out) if cfg_path.exists() else {"profile": profile.name, "cells": []}
+    status = scan_cells(out, [c.id for c in cells])
+    changed = changed_cells(cells, status, profile)
+    if changed and on_change == "refuse":
+        raise RunFolderError(_changed_line(out, changed))
+    if "unhashed_records" not in cfg:
+        cfg["unhashed_records"] = _adopt_unhashed(out)
     known = {tuple(c) for c in cfg.get("cells", [])}
     cfg["cells"] = sorted(known | {(c.case, c.controller, c.seed) + ((c.scenario,) if c.scenario != NOMINAL else ())
                                    for c in cells})
@@ -402,13 +594,25 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
                seeds={k: sorted(v) for k, v in seeds.items()},
                external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
                versions=_versions(), code_version=_code_version())
+    cfg["code_versions"] = {**(cfg.get("code_versions") or {}),
+                            **{ctrl: code_version(ctrl) for ctrl in sorted({c.controller for c in cells})}}
+    cfg["config_sha256"] = config_digest(cfg)
     atomic_write_json(cfg_path, cfg)
 
-    status = scan_cells(out, [c.id for c in cells])
     for cid, st in status.items():
         if not st.finished and st.reason is not None:
             set_aside(out, cid)
             print(f"{cid}: {st.reason}; moved to {out / 'invalid'}/ and rerun", file=sys.stderr)
+    if changed and on_change == "rerun":
+        for cid, why in changed.items():
+            set_aside(out, cid)
+            status[cid].finished = False
+        print(f"{len(changed)} finished cells made by other code or configuration ("
+              f"e.g. {next(iter(changed))}: {next(iter(changed.values()))}); moved to {out / 'invalid'}/ and rerun",
+              file=sys.stderr)
+    elif changed:
+        print(f"{len(changed)} finished cells made by other code or configuration kept (--keep-changed); "
+              "summary.md lists the versions", file=sys.stderr)
     todo = [c for c in cells if not status[c.id].finished]
     jobs = max(1, min(jobs or os.cpu_count() or 1, len({c.design for c in todo}) or 1))
     t0 = time.perf_counter()
@@ -427,24 +631,14 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
                 for cell, err in _worker(task, profile, str(out), external):
                     _tick(bar, cell, err, failed, out)
         else:
-            with ProcessPoolExecutor(max_workers=jobs, initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
-                pending = {pool.submit(_worker, t, profile, str(out), external) for t in tasks}
-                try:
-                    while pending:
-                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                        for fut in finished:
-                            for cell, err in fut.result():
-                                _tick(bar, cell, err, failed, out)
-                except BaseException:
-                    for fut in pending:
-                        fut.cancel()
-                    raise
+            _run_pool(tasks, profile, out, external, jobs, lambda cell, err: _tick(bar, cell, err, failed, out))
     finally:
         if bar is not None:
             bar.close()
+        shutil.rmtree(out / WORKERS_DIR, ignore_errors=True)
         collect_metrics(out)
     return {"ran": len(todo) - len(failed), "skipped": len(cells) - len(todo), "failed": [c for c, _ in failed],
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, "changed": len(changed)}
 
 
 def _progress(total: int, initial: int, enabled: bool) -> Any:
@@ -534,7 +728,7 @@ def register_known(cfg: dict[str, Any]) -> None:
 def run_config(out: str | Path) -> dict[str, Any]:
     """The run's ``config.json`` (``{}`` when absent)."""
     p = Path(out) / "config.json"
-    return read_json(p) if p.is_file() else {}
+    return read_config(out) if p.is_file() else {}
 
 
 def folder_split(out: str | Path) -> str:

@@ -42,13 +42,30 @@ def _save(fig: Any, out: Path) -> Path:
     return out
 
 
+#: ``{run folder: [(case, controller, seed, trajectory path)]}`` of the finished nominal cells,
+#: read once per :func:`write_figures` (records and trajectory checksums verified)
+_FINISHED: dict[str, list[tuple[str, str, int, Path]]] = {}
+
+
+def _finished_trajectories(run_dir: Path) -> list[tuple[str, str, int, Path]]:
+    key = str(Path(run_dir).resolve())
+    if key not in _FINISHED:
+        from .runfolder import scan_cells
+        _FINISHED[key] = [(st.record["cell"]["case"], st.record["cell"]["controller"], int(st.record["cell"]["seed"]),
+                           Path(run_dir) / st.record["trajectory"]["file"])
+                          for st in scan_cells(run_dir).values()
+                          if st.finished and st.record["cell"].get("scenario", "nominal") == "nominal"]
+    return _FINISHED[key]
+
+
 def _trajectory_files(run_dir: Path, case: str) -> dict[str, dict[int, Path]]:
-    """The nominal trajectory files of ``case`` in the run: ``{controller: {seed: path}}``,
-    controllers in registry order, seeds ascending."""
+    """The trajectory files of the finished nominal cells of ``case`` (their records name them and
+    their checksums match; a stray or unfinished file in ``trajectories/`` is not read):
+    ``{controller: {seed: path}}``, controllers in registry order, seeds ascending."""
     found: dict[str, dict[int, Path]] = {}
-    for p in (run_dir / "trajectories").glob(f"{case}__*__seed*.npz"):
-        ctrl, seed = p.stem[len(case) + 2:].rsplit("__seed", 1)
-        found.setdefault(ctrl, {})[int(seed)] = p
+    for c, ctrl, seed, path in _finished_trajectories(run_dir):
+        if c == case:
+            found.setdefault(ctrl, {})[seed] = path
     return {ctrl: dict(sorted(found[ctrl].items())) for ctrl in ordered(found, controller_names())}
 
 
@@ -327,10 +344,11 @@ def write_figures(run_dir: str | Path) -> list[Path]:
     from plants import make_case
 
     from .experiment import register_known
-    from .io import read_json
+    from .runfolder import read_config
     run_dir = Path(run_dir)
+    _FINISHED.pop(str(run_dir.resolve()), None)   # this call reads the folder as it is now
     if (run_dir / "config.json").is_file():
-        register_known(read_json(run_dir / "config.json"))
+        register_known(read_config(run_dir))
     fdir = run_dir / "figures"
     fdir.mkdir(parents=True, exist_ok=True)
     everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))

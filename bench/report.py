@@ -13,7 +13,8 @@ import pandas as pd
 from . import robustness
 from .check import with_scenario
 from .experiment import load_records, missing_cells, register_known
-from .io import atomic_write_text, read_json
+from .io import atomic_write_text
+from .runfolder import read_config
 from .profiles import case_names, controller_names, is_deterministic, ordered
 from .protocol import describe
 from .formatting import fmt
@@ -237,16 +238,41 @@ def cpu_line(records: list[dict[str, Any]]) -> str:
             "times every controller side by side on one machine.")
 
 
+def version_line(records: list[dict[str, Any]], cfg: dict[str, Any]) -> str:
+    """Which code versions (:mod:`bench.versions`) made the cells, per controller; records from
+    before versions were recorded are counted as "version unrecorded" (their commit: the one
+    config.json names, if one run made them all)."""
+    from .versions import UNRECORDED, count_versions
+    counts = count_versions(records)
+    if not counts:
+        return "Code versions: no finished cells."
+    per: dict[str, dict[str, int]] = {}
+    for (ctrl, ver), n in counts.items():
+        per.setdefault(ctrl, {})[ver] = n
+    mixed = sorted(c for c, v in per.items() if len(v) > 1)
+    unrec = sum(n for (_, v), n in counts.items() if v == UNRECORDED)
+    parts = [f"{ctrl} " + ", ".join(f"`{v}` {n}" if v != UNRECORDED else f"version unrecorded {n}"
+                                    for v, n in sorted(vs.items())) for ctrl, vs in sorted(per.items())]
+    text = "Code versions of the cells (bench/versions.py): " + "; ".join(parts) + "."
+    if unrec:
+        text += (f" {unrec} cells were recorded before cells carried their code version (the folder's config.json "
+                 f"names commit `{cfg.get('code_version', 'unknown')}` for its last run).")
+    if mixed:
+        text += (" **Cells of " + ", ".join(mixed) + " come from more than one code version** (kept with "
+                 "--keep-changed); compare them with care.")
+    return text
+
+
 def write_summary(run_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
     everything = with_scenario(pd.read_csv(run_dir / "metrics.csv"))
     df = everything[everything.scenario == "nominal"]
-    cfg = read_json(run_dir / "config.json")
+    cfg = read_config(run_dir)
     register_known(cfg)
     tables = summary_tables(df)
     lines = [f"# Benchmark summary — profile `{cfg.get('profile')}`", "",
              f"{cfg.get('profile_description', '')} Code version `{cfg.get('code_version', 'unknown')}`.", "",
-             describe(cfg), "", cpu_line(load_records(run_dir)), ""]
+             describe(cfg), "", cpu_line(load_records(run_dir)), "", version_line(load_records(run_dir), cfg), ""]
     lines += aggregate_lines(aggregates(everything), run_dir)
     lines += [
              "Tables per case (below): each entry is the mean over seeds [95 % bootstrap CI]; for the learning "

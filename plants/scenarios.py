@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import zlib
 from dataclasses import dataclass
 from typing import Callable
@@ -47,7 +48,8 @@ from .cases import Case, PlantChange, segments_from
 from .linear import steady_state_for_output
 from .registry import case_names, make_case
 
-__all__ = ["World", "Family", "FAMILIES", "scenario_names", "make_world", "parse_scenario", "describe_scenario"]
+__all__ = ["World", "Family", "FAMILIES", "scenario_names", "make_world", "parse_scenario", "canonical_scenario",
+           "describe_scenario"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -232,11 +234,34 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
 )}
 
 
+#: a level's number as written: digits with an optional sign, point and exponent — no ``_`` digit
+#: separators (``float("1_0")`` is 10), no ``inf``/``nan``, no spaces
+_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
+#: the characters a scenario name may hold after the case (files and records are named by it)
+_TAG = re.compile(r"[a-z][a-z0-9.+-]*")
+#: the longest scenario name accepted (a cell id and its files are named by it)
+MAX_NAME = 80
+#: a nonzero level smaller than this in magnitude is refused (it would print as another number,
+#: and no scenario is meant to perturb by 1e-300)
+MIN_LEVEL = 1e-6
+#: the parameters of the ``change`` family and the range of each (gain: the factor, ≥ 0.05 as for
+#: a mismatch — a gain of 0 leaves the plant uncontrollable; pole: a stable discrete pole)
+_CHANGE = {"gain": (0.05, 20.0), "pole": (0.0, 0.999)}
+
+
+def _number_text(value: float) -> str:
+    """The canonical spelling of a level: ``:g`` (``1.0`` → ``1``, ``-0.05`` → ``-0.05``) when it
+    reads back as the same float, else the shortest exact ``repr``."""
+    value = float(value) + 0.0   # -0.0 → 0.0
+    text = f"{value:g}"
+    return text if float(text) == value else repr(value)
+
+
 def _level_text(level: object) -> str:
     if isinstance(level, tuple):
-        return f"{level[0]}-{level[1]:g}"
+        return f"{level[0]}-{_number_text(level[1])}"
     if isinstance(level, float):
-        return f"{level:g}"
+        return _number_text(level)
     return str(level)
 
 
@@ -253,14 +278,21 @@ def scenario_names(case: str | None = None, include_nominal: bool = True) -> lis
 
 def parse_scenario(name: str) -> tuple[str, str, object]:
     """``"siso/mismatch-gain-1.3"`` → ``("siso", "mismatch", ("gain", 1.3))``; a bad name or a level
-    outside the family's range raises ``ValueError`` with one line."""
+    outside the family's range raises ``ValueError`` with one line.  Levels are plain decimal
+    numbers (``1``, ``1.0``, ``01``, ``1e0`` are one level; ``1_0``, ``inf``, ``0x1`` are refused);
+    :func:`canonical_scenario` gives the one spelling files and records use."""
     if not isinstance(name, str) or name.count("/") != 1:
         raise ValueError(f"scenario {name!r} must be named <case>/<family>-<level> (see python -m bench scenarios)")
+    if len(name) > MAX_NAME:
+        raise ValueError(f"scenario {name[:40]!r}… is {len(name)} characters long; at most {MAX_NAME}")
     case, rest = name.split("/")
     if case not in case_names():
         raise ValueError(f"scenario {name!r}: unknown case {case!r}; allowed: {list(case_names())}")
     if rest == "nominal":
         return case, "nominal", None
+    if not _TAG.fullmatch(rest):
+        raise ValueError(f"scenario {name!r}: a scenario is <family>-<level> in lower-case letters, digits, "
+                         "'.', '+' and '-' (see python -m bench scenarios)")
     fam = next((f for f in sorted(FAMILIES.values(), key=lambda f: -len(f.name)) if rest.startswith(f.name + "-")),
                None)
     if fam is None:
@@ -268,21 +300,37 @@ def parse_scenario(name: str) -> tuple[str, str, object]:
     text = rest[len(fam.name) + 1:]
     if fam.valid is None:
         return case, fam.name, text
-    head, _, num = text.rpartition("-") if fam.name in ("mismatch", "change") else ("", "", text)
-    if fam.name in ("mismatch", "change") and not head:
+    keyed = fam.name in ("mismatch", "change")
+    head, _, num = text.partition("-") if keyed else ("", "", text)
+    if keyed and (not head or not num):
         raise ValueError(f"scenario {name!r}: expected {fam.name}-<parameter>-<value>")
-    try:
-        value = float(num)
-    except ValueError:
-        raise ValueError(f"scenario {name!r}: level {num!r} is not a number") from None
-    lo, hi = fam.valid
+    if not _NUMBER.fullmatch(num):
+        raise ValueError(f"scenario {name!r}: level {num!r} is not a decimal number")
+    value = float(num) + 0.0
+    lo, hi = _CHANGE.get(head, fam.valid) if fam.name == "change" else fam.valid
+    if fam.name == "change" and head not in _CHANGE:
+        raise ValueError(f"scenario {name!r}: change-{head}: allowed parameters: {sorted(_CHANGE)}")
     if not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"scenario {name!r}: level {value:g} outside [{lo:g}, {hi:g}]")
+        raise ValueError(f"scenario {name!r}: level {num} outside [{lo:g}, {hi:g}]")
+    if value != 0.0 and abs(value) < MIN_LEVEL:
+        raise ValueError(f"scenario {name!r}: level {num} is nonzero but below {MIN_LEVEL:g} in magnitude")
     return case, fam.name, ((head, value) if head else value)
 
 
+def canonical_scenario(name: str) -> str:
+    """The one spelling of scenario ``name`` (``siso/noise-1.0`` → ``siso/noise-1``; every name
+    ``python -m bench scenarios`` lists is its own canonical form); ``ValueError`` as
+    :func:`parse_scenario`."""
+    case, family, level = parse_scenario(name)
+    if family == "nominal":
+        return f"{case}/nominal"
+    return f"{case}/{family}-{_level_text(level)}"
+
+
 def make_world(name: str, seed: int = 0) -> World:
-    """The world of scenario ``name`` for ``seed`` (``ValueError`` for a bad name or level)."""
+    """The world of scenario ``name`` for ``seed`` (``ValueError`` for a bad name or level); every
+    spelling of one scenario gives the same world (its noise is seeded by the canonical name)."""
+    name = canonical_scenario(name)
     case_name, family, level = parse_scenario(name)
     case = make_case(case_name, seed=seed)
     if family == "nominal":

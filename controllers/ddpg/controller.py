@@ -29,7 +29,7 @@ import torch
 
 from ..base import Controller, Measurement, check_measurement
 from .agent import DDPGAgent, LearningSwitch, Scaling
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import load_checkpoint, save_checkpoint, source_version
 from .config import DDPGConfig, changes_from_table1
 from .networks import setup_torch
 from .train import train_offline
@@ -116,14 +116,19 @@ class DDPGController(Controller):
             info["precision_fallback"] = self.precision_fallback
         steps = cfg.pretrain_steps if (self.online and cfg.pretrain_steps is not None) else cfg.train_steps
         train_case = self._train_case_name()
-        cached = None
+        cached = cache_key = None
         if cfg.cache_dir and not (self.online and cfg.variant == "online"):
-            cached = os.path.join(cfg.cache_dir, cfg.training_key(train_case, steps) + ".pt")
+            name = cfg.training_key(train_case, steps)
+            cached = os.path.join(cfg.cache_dir, name + ".pt")
+            # what the entry belongs to, inside its hash: an entry copied over another key is refused
+            cache_key = {"training_key": name, "case": train_case, "seed": cfg.seed, "train_steps": steps,
+                         "code_version": source_version()}
         checkpoint = cfg.checkpoint or (cached if cached and os.path.isfile(cached) else None)
         payload = None
         if checkpoint:
             try:
-                payload = self._load(agent, checkpoint, train_case)
+                payload = self._load(agent, checkpoint, train_case,
+                                     cache_key if checkpoint == cached and not cfg.checkpoint else None)
             except ValueError as exc:
                 if checkpoint != cached or cfg.checkpoint:
                     raise   # the user's own checkpoint: a clear error
@@ -156,6 +161,7 @@ class DDPGController(Controller):
         for path in {p for p in (cfg.save_checkpoint, cached if cached and not checkpoint else None) if p}:
             save_checkpoint(path, agent_state=agent.state_dict(), config=cfg.to_dict(),
                             case=train_case, scaling=self.scaling.to_dict(),
+                            key=cache_key if path == cached else None,
                             info={k: v for k, v in result.items() if k not in ("learning_curve", "loaded_checkpoint")},
                             learning_curve=result.get("learning_curve", []))
         self.policy = agent.numpy_policy()
@@ -163,11 +169,13 @@ class DDPGController(Controller):
         self.agent = agent
         return self.train_info
 
-    def _load(self, agent: DDPGAgent, path: str, train_case: str) -> dict[str, Any]:
-        """Validate and load a checkpoint into ``agent`` (``ValueError`` with the reason)."""
+    def _load(self, agent: DDPGAgent, path: str, train_case: str, key: dict | None = None) -> dict[str, Any]:
+        """Validate and load a checkpoint into ``agent`` (``ValueError`` with the reason); ``key``:
+        what an agent-cache entry must have been saved under."""
         cfg = self.config
         payload = load_checkpoint(path, case=train_case, ns=self.scaling.ns, nu=self.scaling.nu,
-                                  hidden=tuple(cfg.hidden), state_error=self.scaling.error, action_map=self.scaling.M)
+                                  hidden=tuple(cfg.hidden), state_error=self.scaling.error, action_map=self.scaling.M,
+                                  key=key)
         try:
             agent.load_state_dict(payload["agent"])
         except (KeyError, TypeError, RuntimeError) as exc:
