@@ -57,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
                                     "controller: split, seeds, cells and the core-hours they are expected to take, "
                                     "estimated from the cell records of a finished run (--costs-from).")
     _selection_args(pl, cases, ctrls)
-    pl.add_argument("--costs-from", default=os.path.join("results", "reference"), metavar="RUN_DIR",
+    pl.add_argument("--costs-from", default=os.path.join("results", "development"), metavar="RUN_DIR",
                     help="run folder whose cell records give the times (default results/development)")
     pl.add_argument("--cores", type=int, action="append", metavar="N",
                     help="also give the wall time on N cores, by arithmetic (repeatable; default 2 and this machine's)")
@@ -165,7 +165,11 @@ def cmd_run(a: argparse.Namespace) -> int:
         raise UsageError("--out must name a folder, got an empty string")
     if a.budget_scale is not None and not (math.isfinite(a.budget_scale) and 0 < a.budget_scale <= 1000):
         raise UsageError(f"--budget-scale must be a number in (0, 1000], got {a.budget_scale}")
+    if a.budget_scale == 1:   # the budgets as they are: the same folder as without the option
+        a.budget_scale = None
     out = a.out or os.path.join("results", a.profile)
+    if any(len(part) > 255 for part in Path(out).parts):
+        raise UsageError(f"--out {out[:60]}… is too long a path")
     try:
         res = run_benchmark(a.profile, out, **selection, jobs=a.jobs, progress=not a.quiet,
                             executor=a.executor, address=a.address,
@@ -263,10 +267,20 @@ def cmd_plan(a: argparse.Namespace) -> int:
     return 0
 
 
+def _writable(folder: Path, what: str) -> None:
+    """Refuse, before any work, an output folder that cannot be created or written."""
+    from .runfolder import check_writable
+    try:
+        check_writable(folder, what)
+    except RunFolderError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def cmd_report(a: argparse.Namespace) -> int:
     from .experiment import missing_cells
     run_dir = _run_folder(a.run_dir)
     _check_split(run_dir)
+    _writable(run_dir, "run folder (report writes summary.md and figures/ into it)")
     _report(run_dir)
     missing, _ = missing_cells(run_dir)
     note = f"; {len(missing)} planned cells not finished (see summary.md)" if missing else ""
@@ -423,6 +437,7 @@ def cmd_paper(a: argparse.Namespace) -> int:
     run_dir = _run_folder(a.run_dir)
     paper_run = _run_folder(a.paper_run) if a.paper_run else None
     change_run = _run_folder(a.change_run) if a.change_run else None
+    _writable(Path(a.out), "--out")
     for folder in (run_dir, paper_run, change_run):
         if folder is not None:
             _check_split(folder)
@@ -455,8 +470,18 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"python -m bench {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:   # a full disk, a file-size limit, a read-only folder, …: one line naming the path
+        where = exc.filename if exc.filename is not None else "a file"
+        print(f"python -m bench {args.command}: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        print("\ninterrupted; finished cells are kept — rerun the same command to resume", file=sys.stderr)
+        if args.command == "run":
+            print("\ninterrupted; finished cells are kept — rerun the same command to resume", file=sys.stderr)
+        elif args.command == "check" and args.run_dir is None:
+            print("\ninterrupted; the check's scratch run folder is removed — rerun `bench check` to start over",
+                  file=sys.stderr)
+        else:
+            print("\ninterrupted", file=sys.stderr)
         return 130
 
 

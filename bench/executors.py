@@ -15,9 +15,30 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-__all__ = ["EXECUTORS", "run_tasks_ray", "ray_available"]
+__all__ = ["EXECUTORS", "run_tasks_ray", "ray_available", "check_ray_address"]
 
 EXECUTORS = ("local", "ray")
+#: seconds to wait for a Ray cluster's address to accept a connection
+CONNECT_TIMEOUT_S = 10.0
+
+
+def check_ray_address(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """Refuse, in one line (``ValueError``), a Ray ``address`` that is not ``HOST:PORT`` (or
+    ``auto``/``ray://HOST:PORT``) or does not accept a TCP connection within ``timeout`` seconds —
+    ``ray.init`` would otherwise retry for minutes while the run holds its folder's lock."""
+    import socket
+    if address == "auto":
+        return
+    hostport = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--address {address!r} is not HOST:PORT (e.g. 10.0.0.5:6379), ray://HOST:PORT or auto")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ValueError(f"--address {address}: no Ray cluster reachable within {timeout:g} s "
+                         f"({exc.strerror or type(exc).__name__}); start one with `ray start --head` or check the "
+                         "address") from None
 
 
 def ray_available() -> bool:

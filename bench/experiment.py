@@ -378,8 +378,10 @@ def _run_pool(tasks: list[list[Cell]], profile: Profile, out: Path, external: di
                     for cell, err in results:
                         tick(cell, err)
         except BaseException:
-            running = [m["cell"] for pid in list(procs) if (m := _read_marker(out, pid)) and "cell" in m]
-            queued = sum(len(futs[f]) for f in pending if not f.running())
+            markers = [m for pid in list(procs) if (m := _read_marker(out, pid)) and "cell" in m]
+            running = [m["cell"] for m in markers]
+            started = {cid for m in markers for cid in m["task"]}
+            queued = sum(len(futs[f]) for f in pending if futs[f][0].id not in started)
             for fut in pending:
                 fut.cancel()
             _stop_processes(dict(procs))
@@ -519,6 +521,9 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
             raise RunFolderError("--executor ray needs Ray: pip install -c constraints.txt -e '.[ray]'")
     elif address is not None:
         raise RunFolderError("--address goes with --executor ray")
+    if executor == "ray" and address:
+        from .executors import check_ray_address
+        check_ray_address(address)
     with locked(out):
         return _run_locked(profile, cells, out, jobs, progress, executor, address, on_change)
 
@@ -651,7 +656,10 @@ def _progress(total: int, initial: int, enabled: bool) -> Any:
 def _tick(bar: Any, cell: Cell, err: str | None, failed: list, out: Path) -> None:
     if err is not None:
         failed.append((cell.id, err))
-        atomic_write_text(out / "errors" / f"{cell.id}.txt", err)   # at once: a later kill keeps it
+        try:
+            atomic_write_text(out / "errors" / f"{cell.id}.txt", err)   # at once: a later kill keeps it
+        except OSError as exc:   # e.g. a full disk: the traceback is still printed below
+            print(f"\ncould not write {out / 'errors' / (cell.id + '.txt')}: {exc.strerror or exc}", file=sys.stderr)
         print(f"\n{cell.id} failed:\n{err}", file=sys.stderr)
     if bar is not None:
         bar.set_postfix_str(cell.id)

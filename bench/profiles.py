@@ -164,13 +164,18 @@ def is_deterministic(controller: str) -> bool:
     return bool(e is not None and e.deterministic)
 
 
-def label_color(controller: str) -> tuple[str, str | None]:
-    """Legend label and colour of a bench name (the name and no colour if it is not registered)."""
+#: the colour of a controller that cannot be resolved any more (e.g. a user's module that is gone)
+UNKNOWN_COLOR = "tab:gray"
+
+
+def label_color(controller: str) -> tuple[str, str]:
+    """Legend label and colour of a bench name (the name and grey if it is not registered or its
+    class cannot be imported any more)."""
     from controllers.registry import REGISTRY, resolve
     e = REGISTRY.get(controller)
-    if e is None:
-        try:  # a family entry (e.g. sb3_ppo) resolves by its name
+    try:
+        if e is None:   # a family entry (e.g. sb3_ppo) resolves by its name
             e = resolve(controller)
-        except ValueError:
-            return controller, None
-    return e.display_label, e.display_color
+        return e.display_label, e.display_color
+    except (ValueError, ImportError, AttributeError):
+        return controller, UNKNOWN_COLOR

@@ -266,10 +266,11 @@ def locked(out: str | Path) -> Iterator[None]:
 def clean_temporaries(out: str | Path) -> int:
     """Remove temporary files left by a killed writer (call only while holding the lock)."""
     n = 0
-    for sub in ("", "cells", "trajectories", "figures"):
+    for sub, pattern in (("", ".*.tmp*"), ("cells", ".*.tmp*"), ("trajectories", ".*.tmp*"), ("figures", ".*.tmp*"),
+                         ("errors", ".*.tmp*"), ("ddpg_agents", "*.tmp.*")):
         d = Path(out) / sub
         if d.is_dir():
-            for p in d.glob(".*.tmp*"):
+            for p in d.glob(pattern):
                 with contextlib.suppress(OSError):
                     p.unlink()
                     n += 1

@@ -84,21 +84,25 @@ def source_files(controller: str) -> list[Path]:
     return list(dict.fromkeys(files))
 
 
+def _name(p: Path) -> str:
+    try:
+        return p.relative_to(ROOT).as_posix()
+    except ValueError:
+        return p.name
+
+
 @functools.lru_cache(maxsize=None)
-def _digest(files: tuple[Path, ...]) -> str:
+def _digest(files: tuple[tuple[str, Path], ...]) -> str:
+    """SHA-256 (16 hex) of ``(name, path)`` pairs: each name with its file's :func:`_syntax`."""
     h = hashlib.sha256()
-    for p in files:
-        try:
-            name = p.relative_to(ROOT).as_posix()
-        except ValueError:
-            name = p.name
+    for name, p in files:
         h.update(name.encode() + b"\0" + _syntax(p).encode() + b"\0")
     return h.hexdigest()[:16]
 
 
 def code_version(controller: str) -> str:
     """``src-<16 hex>``: the hash of :func:`source_files` of ``controller`` (cached per process)."""
-    return "src-" + _digest(tuple(source_files(controller)))
+    return "src-" + _digest(tuple((_name(p), p) for p in source_files(controller)))
 
 
 def config_hash(config: dict[str, Any]) -> str:

@@ -39,6 +39,7 @@ import dataclasses
 import math
 import re
 import zlib
+from decimal import Decimal
 from dataclasses import dataclass
 from typing import Callable
 
@@ -312,7 +313,8 @@ def parse_scenario(name: str) -> tuple[str, str, object]:
         raise ValueError(f"scenario {name!r}: change-{head}: allowed parameters: {sorted(_CHANGE)}")
     if not (math.isfinite(value) and lo <= value <= hi):
         raise ValueError(f"scenario {name!r}: level {num} outside [{lo:g}, {hi:g}]")
-    if value != 0.0 and abs(value) < MIN_LEVEL:
+    if Decimal(num) != 0 and abs(Decimal(num)) < Decimal(str(MIN_LEVEL)):   # exact: 1e-320 may read as 0.0
+        # (a process that flushes subnormals to zero, as some numerical libraries set, reads 1e-320 as 0)
         raise ValueError(f"scenario {name!r}: level {num} is nonzero but below {MIN_LEVEL:g} in magnitude")
     return case, fam.name, ((head, value) if head else value)
 

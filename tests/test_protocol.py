@@ -192,7 +192,7 @@ def test_config_records_the_split_and_a_folder_never_mixes_them(tmp_path, capsys
     assert (test / "cells" / "siso__pid__seed100.json").is_file()
     assert protocol.describe(ct).startswith("Seeds: test split — 100 (every controller); seeds no tuning")
     assert "development split — 0 (every controller)" in protocol.describe(cd)
-    legacy = json.loads((ROOT / "results" / "reference" / "config.json").read_text())   # written before the split
+    legacy = json.loads((ROOT / "results" / "development" / "config.json").read_text())   # written before the split
     assert "development split — 0–2 (every controller)" in protocol.describe(legacy)
     # a dev cell copied into the test folder: run refuses to add to it, report and paper refuse it
     for sub, suffix in (("cells", ".json"), ("trajectories", ".npz")):
@@ -210,7 +210,7 @@ def test_config_records_the_split_and_a_folder_never_mixes_them(tmp_path, capsys
 def test_plan_estimates_the_reference_cost_from_the_committed_cells(capsys):
     ref = get_profile("reference")
     cells = plan_cells(ref, ["siso"], ["pid", "ddpg", "td3"])
-    est = estimate_cost(cells, ROOT / "results" / "reference")
+    est = estimate_cost(cells, ROOT / "results" / "development")
     assert len(est) == len(cells) == 10 + 10 + 5 and (est.basis == "same cell").all()
     ddpg = est[est.controller == "ddpg"]
     assert 30 < ddpg.core_s.mean() < 600 and est[est.controller == "pid"].core_s.mean() < 30
