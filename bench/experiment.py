@@ -24,7 +24,7 @@ import pandas as pd
 
 from .check import host_cpu
 from .io import atomic_write_json, atomic_write_text, read_json, to_jsonable
-from .runfolder import (RunFolderError, clean_temporaries, config_digest, locked, read_config, record_path,
+from .runfolder import (RunFolderError, check_writable, clean_temporaries, config_digest, locked, read_config, record_path,
                         scan_cells, seal_record, set_aside, sha256_file, trajectory_path)
 from .profiles import Profile, case_names, controller_entry, controllers_for_case, get_profile
 from .protocol import seeds_split, split_label
@@ -506,13 +506,7 @@ def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | Non
     cells = plan_cells(profile, cases, controllers, seeds, scenarios, suite)
     out = Path(out)
     _check_folder(out, profile)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".write_probe.{os.getpid()}"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as exc:
-        raise RunFolderError(f"--out {out} is not writable: {exc}") from exc
+    check_writable(out, "--out")
     if executor not in ("local", "ray"):
         raise RunFolderError(f"unknown executor {executor!r}; allowed: ['local', 'ray']")
     if executor == "ray":

@@ -40,7 +40,7 @@ from .io import read_json
 
 __all__ = ["RunFolderError", "CellStatus", "cell_status", "scan_cells", "set_aside", "locked", "sha256_file",
            "record_path", "trajectory_path", "clean_temporaries", "record_digest", "seal_record", "read_config",
-           "config_digest", "cell_id_of", "RECORD_FORMAT"]
+           "config_digest", "cell_id_of", "check_writable", "RECORD_FORMAT"]
 
 #: 2: records with ``record_sha256``, ``code_version`` and ``config_hash``
 RECORD_FORMAT = 2
@@ -261,6 +261,21 @@ def locked(out: str | Path) -> Iterator[None]:
             fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
         os.close(fd)
+
+
+def check_writable(folder: str | Path, what: str) -> None:
+    """Create ``folder`` if needed and write a probe file in it; ``RunFolderError`` with one line
+    (naming ``what``) for a path too long, a read-only place or any other file-system error."""
+    folder = Path(folder)
+    if len(str(folder)) > 4000 or any(len(part) > 255 for part in folder.parts):
+        raise RunFolderError(f"{what} {str(folder)[:60]}… is too long a path")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".write_probe.{os.getpid()}"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise RunFolderError(f"{what} {folder} is not writable: {exc.strerror or exc}") from None
 
 
 def clean_temporaries(out: str | Path) -> int:

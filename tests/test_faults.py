@@ -473,7 +473,7 @@ def test_scenario_spellings_are_one_cell_with_one_noise_draw(spelling):
 
 
 @pytest.mark.parametrize("name, why", [("siso/noise-1_0", "lower-case letters"), ("siso/noise-1\n", "lower-case"),
-                                       ("siso/mismatch-gain-1e-320", "outside"), ("siso/noise-1e-320", "below"),
+                                       ("siso/mismatch-gain-1e-320", "level 1e-320 outside"), ("siso/noise-1e-320", "below"),
                                        ("plant_change/change-gain-0", "outside"), ("siso/noise-" + "1" * 300, "long"),
                                        ("siso/noise-nan", "not a decimal"), ("plant_change/change-pole-1", "outside")])
 def test_bad_scenario_levels_are_refused_before_anything_runs(name, why, tmp_path, capsys):
@@ -673,6 +673,9 @@ def test_unwritable_outputs_are_one_line_before_any_work(fake_run, tmp_path, cap
             fake_run.chmod(0o755)
     finally:
         ro.chmod(0o755)
+
+
+def test_too_long_output_paths_are_one_line(fake_run, capsys):
     assert main(["run", "--profile", "quick", "--case", "siso", "--out", "x" * 300, "--quiet"]) == 2
     assert main(["paper", str(fake_run), "--out", "y" * 300]) == 2
     err = capsys.readouterr().err.strip().splitlines()
