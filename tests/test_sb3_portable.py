@@ -75,7 +75,7 @@ def test_weight_changes_are_seen_and_other_shapes_work():
                 m.weight.add_(0.5)                                           # an optimizer step (in place)
                 m.weight.data.mul_(0.9)                                      # a Polyak update (.data, uncounted)
             assert torch.allclose(port(x), lin(x), atol=1e-12, rtol=0)
-    with pytest.raises(TypeError, match="float64 CPU input"):
+    with pytest.raises(TypeError, match="float64 weights need a float64 input"):
         port(x.float())
 
 

@@ -31,6 +31,14 @@ issue-15 figures exactly) and 2.27 / 0.43 ε on the normalised one (seed 1 there
 the issue's three seeds span 1.52–2.20 / 0.25–0.43).  ``normalize_actions=False`` trains on physical units.  No checkpoint
 selection: the model at the end of ``learn`` is the policy.
 
+Products (``matmul``): by default every linear layer of the SB3 networks runs on the portable
+products of ``controllers/matmul.py`` (``controllers/sb3/portable.py``), so training does not
+depend on the CPU model's BLAS kernels; ``matmul="mkl"`` keeps torch's ``nn.Linear`` (MKL, another
+kernel per CPU model), a host-specific opt-in that is part of the training key and the record.
+The cost, measured side by side on a 2-core Zen 3 while other jobs ran (``learn`` chunks of 100
+steps alternated between an MKL and a portable model, siso): TD3 1.10×, SAC 1.08×, SB3-DDPG
+1.11× MKL's training time (whole runs 1.02–1.16×; single chunks 0.9–1.5× under that load).
+
 Budgets (``BUDGETS``, environment steps per case and profile, × ``budget_scale``).  Rates with
 ``[400, 300]``, SB3's minibatch 256 and one thread, measured on this 2-core machine while another
 benchmark run kept both cores busy (load 4–6): TD3 ≈ 100, DDPG ≈ 105, SAC ≈ 65 steps per

@@ -18,8 +18,18 @@ ascending k, from zero):
   batch is a product too, so its order is fixed as well — in one compiled call.
 
 Without gradients (target networks, acting) the autograd function is skipped.  float32 and
-float64 (the operands' dtype).  What is left to ATen (element-wise ops, the losses' reductions,
-the random normals): ``paper/decisions.md``.
+float64 (the operands' dtype).
+
+What is left to ATen, whose CPU kernels are compiled once per capability (``default``, AVX2,
+AVX-512) and chosen by the CPU: the element-wise ops (ReLU and the minima are exact; tanh and its
+gradient, SAC's exp/log, Adam's and the Polyak update's arithmetic are not, and their vectorised
+loops leave a different scalar tail at 8 and 16 lanes) and two places that are known to differ
+between capabilities — ``Tensor.normal_`` on ≥ 16 float32 values (TD3's target-policy noise,
+SAC's reparameterised sample: the AVX2 build draws with 8-lane Sleef log/cos, the other builds
+with scalar libm; measured here, ``ATEN_CPU_CAPABILITY=default`` against AVX2: other bits) and
+SAC's entropy-coefficient gradient, a 256-element sum (ATen's vectorised sum: another order at
+16 lanes).  Running ATen at ``ATEN_CPU_CAPABILITY=avx2`` on an AVX-512 CPU pins all of these to
+the AVX2 build.  PPO/A2C also initialise with ``orthogonal_`` (a LAPACK QR, not routed).
 """
 from __future__ import annotations
 
@@ -56,70 +66,81 @@ def _ones(m: int, dtype: Any) -> np.ndarray:
     return got
 
 
-def _transposed(layer: "PortableLinear", cached: bool) -> np.ndarray:
+def _views(layer: "PortableLinear") -> tuple[np.ndarray, np.ndarray | None]:
+    """numpy views of the layer's weight and bias (they share the parameters' memory), made again
+    only when a parameter's storage was replaced."""
+    W, b = layer.weight, layer.bias
+    key = (W.data_ptr(), None if b is None else b.data_ptr())
+    got = layer.__dict__.get("_np")
+    if got is None or got[0] != key:
+        Wn = W.detach().numpy()
+        if Wn.dtype not in (np.float32, np.float64) or Wn.ndim != 2:
+            raise TypeError(f"PortableLinear: float32 or float64 weights, got {W.dtype}")
+        got = layer.__dict__["_np"] = (key, Wn, None if b is None else b.detach().numpy())
+    return got[1], got[2]
+
+
+def _transposed(layer: "PortableLinear", Wn: np.ndarray, cached: bool) -> np.ndarray:
     """The layer's ``Wᵀ`` as a C-contiguous array.  ``cached``: copied again only after the weight
     changed (its ``_version``, which every in-place torch op on it counts — an optimizer step, a
     ``load_state_dict``).  Writes through ``.data`` are not counted (SB3's Polyak update of the
     target networks), so without gradients — the target networks, acting — it is copied afresh."""
-    W = layer.weight
     d = layer.__dict__
-    key = (W.data_ptr(), W._version, W.dtype, tuple(W.shape))
-    if cached and d.get("_wt_key") == key:
-        return d["_wt"]
-    Wn = W.detach().numpy()
+    key = (layer.weight._version, layer.weight.data_ptr()) if cached else None
     Wt = d.get("_wt")
+    if cached and Wt is not None and d.get("_wt_key") == key:
+        return Wt
     if Wt is None or Wt.shape != Wn.shape[::-1] or Wt.dtype != Wn.dtype:
         Wt = np.empty(Wn.shape[::-1], Wn.dtype)
     np.copyto(Wt, Wn.T)
-    d["_wt"], d["_wt_key"] = Wt, (key if cached else None)
+    d["_wt"], d["_wt_key"] = Wt, key
     return Wt
 
 
-def _forward(x2: torch.Tensor, Wt: np.ndarray, b: torch.Tensor | None) -> torch.Tensor:
-    """``x2 @ Wᵀ (+ b)`` for a 2-D ``x2`` with unit column stride, as a new tensor."""
-    y = np.empty((x2.shape[0], Wt.shape[1]), Wt.dtype)
-    gemm(x2.detach().numpy(), Wt, y)
-    out = torch.from_numpy(y)
-    if b is not None:
-        out.add_(b.detach())
-    return out
+def _forward(xn: np.ndarray, Wt: np.ndarray, bn: np.ndarray | None) -> torch.Tensor:
+    """``xn @ Wᵀ (+ b)`` for a 2-D ``xn`` with unit column stride, as a new tensor."""
+    y = np.empty((xn.shape[0], Wt.shape[1]), Wt.dtype)
+    gemm(xn, Wt, y)
+    if bn is not None:
+        np.add(y, bn, out=y)
+    return torch.from_numpy(y)
 
 
-def _forward_row(x2: torch.Tensor, W: torch.Tensor, b: torch.Tensor | None) -> torch.Tensor:
-    """The same for one row ``x2`` (1, K): ``yᵀ = W @ x2ᵀ`` (the same element chains; both
+def _forward_row(xn: np.ndarray, Wn: np.ndarray, bn: np.ndarray | None) -> torch.Tensor:
+    """The same for one row ``xn`` (1, K): ``yᵀ = W @ xnᵀ`` (the same element chains; both
     transposes are reshapes), so acting copies no weight."""
-    N, K = W.shape
-    xn = x2.detach().numpy()
+    N, K = Wn.shape
     y = np.empty((N, 1), xn.dtype)
-    gemm(W.detach().numpy(), xn.reshape(K, 1), y)
-    out = torch.from_numpy(y.reshape(1, N))
-    if b is not None:
-        out.add_(b.detach())
-    return out
+    gemm(Wn, xn.reshape(K, 1), y)
+    y = y.reshape(1, N)
+    if bn is not None:
+        np.add(y, bn, out=y)
+    return torch.from_numpy(y)
 
 
 class _LinearFunction(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x2, W, b, Wt):          # Wt: W's transposed copy (numpy; not differentiated)
-        ctx.save_for_backward(x2, W)
-        ctx.has_bias = b is not None
-        return _forward(x2, Wt, b)
+    def forward(ctx, x2, W, b, views):       # views: (x2, W, b, Wᵀ) as numpy arrays (not differentiated)
+        ctx.save_for_backward(x2, W)          # (autograd's check that neither changes before backward)
+        ctx.views = views
+        return _forward(views[0], views[3], views[2])
 
     @staticmethod
     def backward(ctx, gy):
-        x2, W = ctx.saved_tensors
+        ctx.saved_tensors
+        xn, Wn, bn, _ = ctx.views
         need_x, need_W = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        need_b = ctx.has_bias and ctx.needs_input_grad[2]
+        need_b = bn is not None and ctx.needs_input_grad[2]
         if gy.dim() != 2 or (gy.shape[1] > 1 and gy.stride(1) != 1):
             gy = gy.contiguous()
-        gyn = gy.numpy()
+        gyn = gy.detach().numpy()
         M, N = gyn.shape
-        K = W.shape[1]
+        K = Wn.shape[1]
         dt = gyn.dtype
         gx = np.empty((M, K) if need_x else (0, 0), dt)
         gW = np.empty((N, K) if need_W else (0, 0), dt)
         gb = np.empty((1, N) if need_b else (0, 0), dt)
-        _backward(gyn, W.detach().numpy(), x2.detach().numpy(), _ones(M, dt), gx, gW, gb, need_x, need_W, need_b)
+        _backward(gyn, Wn, xn, _ones(M, dt), gx, gW, gb, need_x, need_W, need_b)
         return (torch.from_numpy(gx) if need_x else None, torch.from_numpy(gW) if need_W else None,
                 torch.from_numpy(gb[0]) if need_b else None, None)
 
@@ -127,20 +148,20 @@ class _LinearFunction(torch.autograd.Function):
 def linear(layer: torch.nn.Linear, x: torch.Tensor) -> torch.Tensor:
     """``layer(x)`` with the portable products (any leading dimensions)."""
     W, b = layer.weight, layer.bias
-    if x.dtype != W.dtype or x.device.type != "cpu" or W.dtype not in (torch.float32, torch.float64):
-        raise TypeError(f"PortableLinear: {W.dtype} CPU weights need a {W.dtype} CPU input, got {x.dtype} on "
-                        f"{x.device}")
-    lead = x.shape[:-1]
-    x2 = x.reshape(-1, x.shape[-1]) if x.dim() != 2 else x
+    x2 = x if x.dim() == 2 else x.reshape(-1, x.shape[-1])
     if x2.shape[1] > 1 and x2.stride(1) != 1:
         x2 = x2.contiguous()
+    Wn, bn = _views(layer)
+    xn = x2.detach().numpy() if x2.requires_grad else x2.numpy()     # (a TypeError for a non-CPU tensor)
+    if xn.dtype != Wn.dtype:
+        raise TypeError(f"PortableLinear: {Wn.dtype} weights need a {Wn.dtype} input, got {xn.dtype}")
     if torch.is_grad_enabled() and (x2.requires_grad or W.requires_grad or (b is not None and b.requires_grad)):
-        y = _LinearFunction.apply(x2, W, b, _transposed(layer, cached=True))
-    elif x2.shape[0] == 1:
-        y = _forward_row(x2, W, b)
+        y = _LinearFunction.apply(x2, W, b, (xn, Wn, bn, _transposed(layer, Wn, cached=True)))
+    elif xn.shape[0] == 1:
+        y = _forward_row(xn, Wn, bn)
     else:
-        y = _forward(x2, _transposed(layer, cached=False), b)
-    return y if x.dim() == 2 else y.reshape(*lead, W.shape[0])
+        y = _forward(xn, _transposed(layer, Wn, cached=False), bn)
+    return y if x.dim() == 2 else y.reshape(*x.shape[:-1], W.shape[0])
 
 
 class PortableLinear(torch.nn.Linear):
