@@ -6,7 +6,25 @@ no family imports another — what they share lives in :mod:`controllers.base` a
 from __future__ import annotations
 
 import dataclasses
+import os
+import platform
 from typing import Any
+
+
+def _pin_torch_kernels() -> None:
+    """Ask PyTorch for its AVX2 kernels on x86-64 (``ATEN_CPU_CAPABILITY``; a value the user set
+    wins).  ATen compiles its CPU kernels once per instruction-set level and the levels do not round
+    alike: ``normal_`` on ≥ 16 floats draws with 8-lane Sleef only in the AVX2 build, ``uniform_``
+    contracts ``a·b + c`` into an FMA only where the build has one.  Every CPU the benchmark
+    supports (x86-64 with AVX2+FMA) has the AVX2 build, so the learners' element-wise torch work
+    — network initialisation, SB3's noise, Adam — is the same on an AVX-512 CPU (the products are
+    ``controllers/matmul.py``'s).  ATen reads the variable at its first kernel call, so this must
+    run before any tensor work; importing ``controllers`` first does that."""
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        os.environ.setdefault("ATEN_CPU_CAPABILITY", "avx2")
+
+
+_pin_torch_kernels()
 
 from .base import Controller, Measurement, check_measurement
 from .registry import REGISTRY, ControllerEntry, controller_names, entry, register_controller, resolve
