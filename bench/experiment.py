@@ -481,8 +481,17 @@ def _check_folder(out: Path, profile: Profile) -> None:
         if held not in ("empty", profile.split):
             raise RunFolderError(f"{out} holds cells of the {split_label(held)} split; a run of profile {profile.name!r} "
                                  f"({split_label(profile.split)} split) may not add to it — use another --out")
-    elif out.is_dir() and any(out.iterdir()):
+    elif out.is_dir() and any(not _skeleton(p) for p in out.iterdir()):
         raise RunFolderError(f"--out {out} is a non-empty folder that is not a run folder (no config.json)")
+
+
+def _skeleton(p: Path) -> bool:
+    """What a run leaves before it writes config.json (its lock, an empty ``cells/``, a write
+    probe, worker markers): a folder holding only these is a run folder being started, or one
+    killed at its start — the lock then says whether a run still holds it."""
+    if p.name in (".lock", WORKERS_DIR) or p.name.startswith(".write_probe."):
+        return True
+    return p.name == "cells" and p.is_dir() and not any(p.iterdir())
 
 
 def run_benchmark(profile_name: str, out: str | Path, cases: Iterable[str] | None = None,
