@@ -254,8 +254,10 @@ def iae_bars_figure(df: pd.DataFrame, out: Path) -> Path | None:
         for ctrl in ctrls:
             s = summarise(cs[cs.controller == ctrl].value.to_numpy())
             means.append(s["mean"])
-            lo.append(s["mean"] - s["ci_low"])
-            hi.append(s["ci_high"] - s["mean"])
+            # ≥ 0: with identical values (a deterministic controller on a noise-free case, every
+            # seed alike) the bootstrap bounds can round a few ulps past the mean
+            lo.append(max(0.0, s["mean"] - s["ci_low"]))
+            hi.append(max(0.0, s["ci_high"] - s["mean"]))
         ax.bar(range(len(ctrls)), means, yerr=[lo, hi], capsize=3, color=[label_color(c)[1] for c in ctrls])
         ax.set_xticks(range(len(ctrls)), [label_color(c)[0] for c in ctrls], rotation=30, fontsize=8)
         ax.set_title(case)

@@ -203,3 +203,13 @@ def test_the_summary_names_the_cpu_models_of_its_cells():
     mixed = cpu_line([rec("pid", "znver3"), rec("td3", "znver5"), rec("ddpg", "znver3")])
     assert "`znver3` 2 cells (ddpg 1, pid 1); `znver5` 1 cells (td3 1)" in mixed and "compares only rows of one model" in mixed
     assert "not recorded" in cpu_line([{"cell": {"controller": "pid"}}])
+
+
+def test_the_iae_bars_take_ten_identical_seeds(tmp_path):
+    """A deterministic controller on a noise-free case gives every seed the same value; the
+    bootstrap bounds may then round past the mean, which must not become a negative error bar."""
+    from bench.figures import iae_bars_figure
+    rows = [("siso", "nominal", "pid", s, "iae_norm", 1.2100000000000002) for s in range(100, 110)]
+    rows += [("siso", "nominal", "ddpg", s, "iae_norm", 3.0 + 0.1 * s) for s in range(100, 110)]
+    df = pd.DataFrame(rows, columns=["case", "scenario", "controller", "seed", "metric", "value"])
+    assert iae_bars_figure(df, tmp_path / "iae_norm.png").stat().st_size > 1000
