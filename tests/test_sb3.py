@@ -296,3 +296,27 @@ def test_from_model_wraps_a_model_trained_in_physical_units_and_refuses_a_mismat
     assert ctrl.prepare()["from_model"]
     with pytest.raises(ValueError, match="observes"):
         SB3Controller.from_model(model, plants.make_case("mimo"))
+
+
+def test_the_model_cache_hashes_its_record_and_sets_bad_entries_aside(tmp_path, capsys):
+    import json as _json
+
+    import plants
+    from controllers.sb3.config import SB3Config
+    from controllers.sb3.train import build_model, load_cached, make_train_env, save_cached
+    cfg = SB3Config(algo="TD3", seed=0)
+    model = build_model(cfg, make_train_env(plants.make_case("siso"), cfg))
+    d = str(tmp_path)
+    save_cached(d, "k", model, {"train_s": 1.0})
+    assert load_cached(d, "k", cfg, "t")[1]["train_s"] == 1.0
+    jpath = tmp_path / "k.json"
+    for edit in (lambda m: m["record"].update(train_s=9.0),       # a digit edited
+                 lambda m: m.pop("record"),                        # no record: no KeyError
+                 lambda m: m.pop("record_sha256")):                # an entry without the record's hash
+        save_cached(d, "k", model, {"train_s": 1.0})
+        meta = _json.loads(jpath.read_text())
+        edit(meta)
+        jpath.write_text(_json.dumps(meta))
+        capsys.readouterr()
+        assert load_cached(d, "k", cfg, "t") is None
+        assert "unusable" in capsys.readouterr().err and not jpath.exists()

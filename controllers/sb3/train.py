@@ -153,8 +153,12 @@ def load_cached(cache_dir: str, key: str, cfg: SB3Config, who: str):
     try:
         with open(jpath, encoding="utf-8") as fh:
             meta = json.load(fh)
+        if not isinstance(meta, dict) or not isinstance(meta.get("record"), dict):
+            raise ValueError("its record is missing or not an object")
         if meta.get("key") != key or meta.get("sha256") != _sha256(zpath):
             raise ValueError("its zip does not match the recorded SHA-256")
+        if meta.get("record_sha256") != _record_hash(key, meta["record"]):
+            raise ValueError("its record does not match the recorded SHA-256")
         model = algorithm_class(cfg.algo).load(zpath, device="cpu")
         if cfg.matmul == "portable":
             from .portable import portable
@@ -172,6 +176,13 @@ def load_cached(cache_dir: str, key: str, cfg: SB3Config, who: str):
     return model, record
 
 
+def _record_hash(key: str, record: dict[str, Any]) -> str:
+    """SHA-256 of a cache entry's key and record (canonical JSON): an edited record, or one copied
+    from another key, does not load."""
+    blob = json.dumps({"key": key, "record": record}, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()
+
+
 def save_cached(cache_dir: str, key: str, model: Any, record: dict[str, Any]) -> str:
     """Write ``<key>.zip`` and then ``<key>.json`` atomically; returns the zip's path."""
     os.makedirs(cache_dir, exist_ok=True)
@@ -180,7 +191,7 @@ def save_cached(cache_dir: str, key: str, model: Any, record: dict[str, Any]) ->
     with open(tmp, "wb") as fh:
         model.save(fh)
     os.replace(tmp, zpath)
-    meta = {"key": key, "sha256": _sha256(zpath), "record": record}
+    meta = {"key": key, "sha256": _sha256(zpath), "record": record, "record_sha256": _record_hash(key, record)}
     tmp = f"{jpath}.tmp.{os.getpid()}"
     with open(tmp, "w", encoding="utf-8") as fh:
         json.dump(meta, fh)
