@@ -206,8 +206,9 @@ class ProcessControlEnv(gym.Env):
             raise ValueError(f"step() after the episode ended (t = {self._t}): call env.reset() first")
         if self.normalize_actions:
             a = self._plant.check_action(action)[0]          # validated: finite, shape (nu,)
-            with np.errstate(over="ignore", invalid="ignore"):
-                action = self._u_mid + self._u_half * a        # ±huge → ±inf: refused just below
+            # a finite action far outside [−1, 1] is clipped to the bounds like any other (and
+            # counted): bounded first so that the affine map cannot overflow to ±inf
+            action = self._u_mid + self._u_half * np.clip(a, -1e6, 1e6)
         u_raw, u, clipped = self._plant.check_action(action)
         t = self._t
         if self._horizon == math.inf and t + 2 > min(len(self._d), len(self._sp)):

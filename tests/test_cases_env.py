@@ -122,7 +122,9 @@ def test_normalized_actions_map_affinely_to_the_bounds():
     assert info["u_applied"].tolist() == [0.0, 37.5] and not info["clipped"]
     _, _, _, _, info = env.step(np.array([2.0, 0.0], dtype=np.float32))
     assert info["clipped"] and info["u_raw"].tolist() == [75.0, 25.0] and info["u_applied"].tolist() == [50.0, 25.0]
-    for bad in (np.array([np.nan, 0.0]), np.array([1e308, 0.0]), np.array([0.0]), "a", None):
+    _, _, _, _, huge = env.step(np.array([1e308, 0.0]))     # finite: clipped like 2.0 (and 1e300), not refused
+    assert huge["clipped"] and huge["u_applied"].tolist() == [50.0, 25.0]
+    for bad in (np.array([np.nan, 0.0]), np.array([np.inf, 0.0]), np.array([0.0]), "a", None):
         with pytest.raises(ValueError):
             env.step(bad)
     coil = ProcessControlEnv("hvac", normalize_actions=True)
