@@ -69,13 +69,44 @@ def _waves(tasks: list[list]) -> list[list[list]]:
     return [w for w in (first, second) if w]
 
 
+#: prefix of a Ray task's scratch folder, ``bench-ray-<pid>-<random>`` in the temporary directory
+_SCRATCH = "bench-ray-"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:          # e.g. another user's process: it exists
+        return True
+    return True
+
+
+def sweep_stale_scratch(root: Path | None = None) -> list[Path]:
+    """Remove the scratch folders of Ray tasks whose process is gone — a killed driver takes its
+    workers with it before their ``finally`` runs — and return them.  Run by every Ray task and
+    by the driver before it submits."""
+    removed = []
+    for p in Path(root or tempfile.gettempdir()).glob(f"{_SCRATCH}*-*"):
+        try:
+            pid = int(p.name[len(_SCRATCH):].split("-", 1)[0])
+        except ValueError:
+            continue
+        if pid != os.getpid() and not _alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
 def _remote_task(worker: Callable, cells: list, profile_name: Any, external: dict[str, str], agents_dir: str,
                  cache: dict[str, bytes]) -> tuple[list, list[tuple[str, bytes, bytes]], dict[str, bytes]]:
     """Run ``cells`` with ``worker`` (the local pool's task function) in a scratch run folder
     seeded with the driver's agent cache; returns the per-cell errors, ``(cell id, trajectory
     bytes, record bytes)`` of the finished cells and the agents trained here."""
     from .runfolder import record_path, trajectory_path
-    tmp = Path(tempfile.mkdtemp(prefix="bench-ray-"))
+    sweep_stale_scratch()
+    tmp = Path(tempfile.mkdtemp(prefix=f"{_SCRATCH}{os.getpid()}-"))
     try:
         (tmp / agents_dir).mkdir()
         for name, blob in cache.items():
@@ -100,6 +131,7 @@ def run_tasks_ray(worker: Callable, tasks: Iterable[list], profile_name: Any, ou
 
     from .io import atomic_open
     from .runfolder import record_path, trajectory_path
+    sweep_stale_scratch()
     started = not ray.is_initialized()
     if started:
         kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}

@@ -107,3 +107,23 @@ def test_pretrained_tasks_run_in_a_second_wave_and_every_agent_file_is_shipped(t
                           ("a.pt.tmp.12", False), ("a.pt.invalid.2026.1", False)):
         (tmp_path / name).write_bytes(b"x")
         assert _is_agent_file(tmp_path / name) == shipped, name
+
+
+def test_scratch_folders_of_dead_ray_tasks_are_swept(tmp_path):
+    """A killed driver takes its Ray workers with it before their ``finally`` removes the scratch
+    folder; the next task or driver removes the folders whose process is gone."""
+    import os
+    import subprocess
+    import sys
+
+    from bench.executors import sweep_stale_scratch
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    gone = tmp_path / f"bench-ray-{int(dead.stdout)}-abc123"
+    alive = tmp_path / f"bench-ray-{os.getppid()}-def456"
+    mine = tmp_path / f"bench-ray-{os.getpid()}-ghi789"
+    legacy = tmp_path / "bench-ray-xyz"
+    for p in (gone, alive, mine, legacy):
+        (p / "ddpg_agents").mkdir(parents=True)
+    assert sweep_stale_scratch(tmp_path) == [gone]
+    assert not gone.exists() and alive.exists() and mine.exists() and legacy.exists()
