@@ -8,8 +8,10 @@ peak) and Adam + the soft update streaming ≈ 9 MB of parameters, moments, grad
 targets (≈ 2 × 80 µs).  This path does only that:
 
 * every parameter, gradient, Adam moment and running statistic lives in one flat tensor;
-  views give the layers (torch for the products, numpy for the kernels, same memory);
-* the nine products are ``torch.mm`` (MKL) into preallocated buffers; weights are stored
+  views give the layers (numpy for the products and the kernels, torch for the MKL and bf16
+  opt-ins, same memory);
+* the nine products are ``controllers.matmul.gemm`` (the same bits on every CPU; ``matmul="mkl"``:
+  ``torch.mm``) into preallocated buffers; weights are stored
   transposed, ``(in, out)``, and every bias that batch norm does not replace is an extra row of
   its weight, multiplied by a constant column of ones in the activation buffers;
 * everything between two products is one fused numba kernel (``kernels.py``): the first layers
@@ -258,7 +260,7 @@ class FastDDPG:
 
     def _update(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray) -> None:
         """``s``, ``s2`` (B, ns), ``a`` (B, nu), ``r`` (B, 1) numpy views; see ``networks`` for the
-        semantics.  ``torch.mm`` for the nine products, ``kernels`` for the rest."""
+        semantics.  ``self._mm`` for the nine products, ``kernels`` for the rest."""
         B = s.shape[0]
         ws = self._ws
         if ws is None or ws.B != B:

@@ -1,6 +1,6 @@
 """Fused element-wise kernels of the fast DDPG update (numba), one per stretch between two GEMMs.
 
-``fast.FastDDPG`` runs the nine large matrix products of an update with ``torch.mm`` (MKL) into
+``fast.FastDDPG`` runs the nine large matrix products of an update with ``controllers.matmul`` into
 preallocated buffers and everything between them with these kernels: a first layer from the
 few state inputs, batch norm in its three modes, ReLU and its backward, the output heads, eq. 21,
 batch norm's backward, Adam and the soft update.  Each kernel is one pass over data that is
