@@ -117,6 +117,11 @@ TOLERANCES: list[tuple[str, Tolerance, Tolerance]] = [
     ("t_recover", Tolerance(0.0, 1.0), _EXACT),
     ("settling_time", Tolerance(1e-6, 1.0), _EXACT),
     ("train_steps", _EXACT, _EXACT),
+    # the oracle's figures come from HiGHS/IPOPT, whose last digits may depend on the CPU: a learner's
+    # ratio is checked to the solvers' tolerance (its IAE itself stays exact)
+    ("iae_oracle", Tolerance(1e-6, 1e-9), Tolerance(1e-6, 1e-9)),
+    ("iae_preview", Tolerance(1e-6, 1e-9), Tolerance(1e-6, 1e-9)),
+    ("iae_ratio", Tolerance(1e-6, 1e-9), Tolerance(1e-6, 1e-9)),
     ("*", Tolerance(1e-5, 1e-8), _EXACT),
 ]
 
@@ -184,3 +189,34 @@ def compare(run: pd.DataFrame, baseline: pd.DataFrame) -> list[Failure]:
             failures.append(Failure(*cell, r.metric, float(r.value_run), float(r.value_base),
                                     f"outside tolerance ±({tol.abs:g} + {tol.rel:g}·|baseline|)"))
     return failures
+
+
+#: how far below an oracle figure a controller's IAE may lie before it counts (the solvers' tolerance)
+BOUND_TOL = 1e-6
+
+
+def bound_failures(run: pd.DataFrame) -> tuple[list[Failure], list[Failure]]:
+    """The oracle checked as a bound on every cell of ``run``: ``(failures, carried)``.  A cell
+    whose IAE is below the full-preview bound ``iae_preview`` is a failure (no input sequence can
+    do that: an oracle solve failed); one below the segment-by-segment ``iae_oracle`` but not the
+    bound is listed in ``carried`` — it ended a segment in a state that suited the next setpoint
+    better than the oracle's end state did."""
+    run = with_scenario(run)
+    wide = run[run.metric.isin(["iae", "iae_oracle", "iae_preview"])].pivot_table(
+        index=["case", "scenario", "controller", "seed"], columns="metric", values="value", aggfunc="first")
+    failures: list[Failure] = []
+    carried: list[Failure] = []
+    if not {"iae", "iae_oracle", "iae_preview"} <= set(wide.columns):
+        return failures, carried
+    for key, r in wide.iterrows():
+        iae, star, preview = float(r["iae"]), float(r["iae_oracle"]), float(r["iae_preview"])
+        if not (math.isfinite(iae) and math.isfinite(star) and math.isfinite(preview)):
+            continue
+        if iae < preview * (1.0 - BOUND_TOL) - 1e-9:
+            failures.append(Failure(*key[:3], int(key[3]), "iae", iae, preview,
+                                    "below the full-preview oracle bound (an oracle solve failed)"))
+        elif iae < star * (1.0 - BOUND_TOL) - 1e-9:
+            carried.append(Failure(*key[:3], int(key[3]), "iae", iae, star,
+                                   "below the segment-by-segment oracle, above the full-preview bound (a segment "
+                                   "ended in a state that suited the next one better)"))
+    return failures, carried

@@ -407,6 +407,13 @@ def cmd_check(a: argparse.Namespace) -> int:
             raise UsageError(f"cannot check {run_dir}: {exc}") from None
         n = len(base)
         shown = "a quick-profile run" if scratch is not None else str(run_dir)
+        from .check import bound_failures
+        below, carried = bound_failures(run)
+        for f in carried:
+            print(f"  (oracle, not counted) {f}")
+        if below:
+            print(f"check: {len(below)} cells beat the oracle's full-preview bound:")
+        failures = failures + below
         listed: list = []
         if not same_cpu:
             failures, listed = split_learner_differences(failures)

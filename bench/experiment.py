@@ -697,16 +697,21 @@ def _versions() -> dict[str, str]:
 
 
 def collect_metrics(out: str | Path) -> pd.DataFrame:
-    """Gather every finished cell into the tidy ``metrics.csv`` (written atomically); it can be
-    rebuilt from ``cells/`` at any time (``report`` does)."""
+    """Gather every finished cell into the tidy ``metrics.csv`` (written atomically), with each
+    cell's oracle figures (:mod:`bench.oracle`, solved once per task and cached in ``oracle/``); it
+    can be rebuilt from ``cells/`` at any time (``report`` does)."""
     out = Path(out)
+    from .oracle import ensure_oracles, oracle_rows
     rows = []
-    for cid, st in scan_cells(out).items():
-        if not st.finished:
-            continue
-        c = st.record["cell"]
-        for metric, value in sorted(st.record["metrics"].items()):
-            rows.append((c["case"], c.get("scenario", NOMINAL), c["controller"], int(c["seed"]), metric, float(value)))
+    finished = [st.record for st in scan_cells(out).values() if st.finished]
+    tasks = sorted({(r["cell"]["case"], r["cell"].get("scenario", NOMINAL), int(r["cell"]["seed"])) for r in finished})
+    oracles = ensure_oracles(out, tasks)
+    for rec in finished:
+        c = rec["cell"]
+        key = (c["case"], c.get("scenario", NOMINAL), int(c["seed"]))
+        values = {**rec["metrics"], **oracle_rows(rec["metrics"], oracles.get(key))}
+        for metric, value in sorted(values.items()):
+            rows.append((*key[:2], c["controller"], key[2], metric, float(value)))
     df = pd.DataFrame(rows, columns=METRIC_COLUMNS)
     atomic_write_text(out / "metrics.csv", df.to_csv(index=False, float_format="%.10g"))
     return df

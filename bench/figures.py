@@ -268,14 +268,16 @@ def iae_bars_figure(df: pd.DataFrame, out: Path) -> Path | None:
     return _save(fig, out)
 
 
-def robustness_figure(df: pd.DataFrame, case: str, out: Path) -> Path | None:
-    """Heat map controller × scenario of the mean offset/ε on a log colour scale, the ε and 2ε
-    contours drawn between the cells, the value written in each."""
+def robustness_figure(df: pd.DataFrame, case: str, out: Path, metric: str = "offset_over_eps") -> Path | None:
+    """Heat map controller × scenario of the mean ``metric`` over seeds on a log colour scale, the
+    value written in each cell: offset/ε with the ε and 2ε contours drawn between the cells, or the
+    gap to the best possible ``iae_ratio`` = IAE / IAE* (:mod:`bench.oracle`; 1 is the best)."""
     from matplotlib.colors import LogNorm
 
     from .robustness import HOLD, NOMINAL, _scenarios
+    gap = metric == "iae_ratio"
     df = with_scenario(df)
-    sub = df[(df.case == case) & (df.metric == "offset_over_eps")]
+    sub = df[(df.case == case) & (df.metric == metric)]
     if sub.empty or set(sub.scenario) <= {NOMINAL}:
         return None
     scen = _scenarios(sub)
@@ -287,11 +289,12 @@ def robustness_figure(df: pd.DataFrame, case: str, out: Path) -> Path | None:
             v = v[np.isfinite(v)]
             if v.size:
                 M[i, j] = v.mean()
-    shown = np.clip(M, 1e-2, None)
+    low = 1.0 if gap else 1e-2
+    shown = np.clip(M, low, None)
     fig, ax = plt.subplots(figsize=(1.0 + 0.62 * len(scen), 1.4 + 0.45 * len(ctrls)))
-    im = ax.imshow(shown, norm=LogNorm(vmin=1e-2, vmax=max(100.0, np.nanmax(shown))), cmap="viridis_r",
-                   aspect="auto")
-    if len(ctrls) > 1 and len(scen) > 1:
+    im = ax.imshow(shown, norm=LogNorm(vmin=low, vmax=max(10.0 if gap else 100.0, np.nanmax(shown))),
+                   cmap="viridis_r", aspect="auto")
+    if not gap and len(ctrls) > 1 and len(scen) > 1:
         cs = ax.contour(np.arange(len(scen)), np.arange(len(ctrls)), np.nan_to_num(shown, nan=1e3),
                         levels=[1.0, HOLD], colors=["white", "red"], linewidths=[1.0, 1.6])
         ax.clabel(cs, fmt={1.0: "ε", HOLD: f"{HOLD:g}ε"}, fontsize=7)
@@ -299,11 +302,15 @@ def robustness_figure(df: pd.DataFrame, case: str, out: Path) -> Path | None:
         for j in range(len(scen)):
             if np.isfinite(M[i, j]):
                 ax.text(j, i, f"{M[i, j]:.2g}", ha="center", va="center", fontsize=6.5,
-                        color="white" if M[i, j] > 3 else "black")
+                        color="white" if M[i, j] > (10.0 if gap else 3.0) else "black")
     ax.set_xticks(range(len(scen)), scen, rotation=60, ha="right", fontsize=7)
     ax.set_yticks(range(len(ctrls)), [label_color(c)[0] for c in ctrls], fontsize=8)
-    fig.colorbar(im, ax=ax, label="offset/ε (mean over seeds, log)")
-    ax.set_title(f"{case}: offset/ε per scenario (white: ε, red: {HOLD:g}ε)", fontsize=9)
+    if gap:
+        fig.colorbar(im, ax=ax, label="IAE / IAE* (mean over seeds, log)")
+        ax.set_title(f"{case}: gap to the best possible per scenario (1: the oracle's IAE)", fontsize=9)
+    else:
+        fig.colorbar(im, ax=ax, label="offset/ε (mean over seeds, log)")
+        ax.set_title(f"{case}: offset/ε per scenario (white: ε, red: {HOLD:g}ε)", fontsize=9)
     return _save(fig, out)
 
 
@@ -371,5 +378,6 @@ def write_figures(run_dir: str | Path) -> list[Path]:
     made.append(iae_bars_figure(df, fdir / "iae_norm.png"))
     for case in ordered(everything.case, case_names()):
         made.append(robustness_figure(everything, case, fdir / f"{case}_robustness.png"))
+        made.append(robustness_figure(everything, case, fdir / f"{case}_gap.png", metric="iae_ratio"))
     made.append(performance_profile_figure(everything, fdir / PERFORMANCE_PROFILES))
     return [p for p in made if p is not None]

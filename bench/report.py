@@ -18,11 +18,11 @@ from .runfolder import read_config
 from .profiles import case_names, controller_names, is_deterministic, ordered
 from .protocol import describe
 from .formatting import fmt
-from .stats import (BOOT_SEED, N_RESAMPLES, SCORE_CAP, SCORE_METRIC, aggregate_iqm, comparison_pairs,
+from .stats import (BOOT_SEED, N_RESAMPLES, SCORE_CAP, SCORE_METRIC, aggregate_iqm, comparison_pairs, ordered_tasks, task_label,
                     performance_profiles, probability_of_improvement, role, score_table, summarise, task_sets)
 
 __all__ = ["write_summary", "summary_tables", "fmt", "stat_table", "Aggregates", "aggregates", "aggregate_table",
-           "poi_table", "aggregate_lines"]
+           "poi_table", "aggregate_lines", "gap_tables", "gap_note", "gap_lines"]
 
 #: columns of the per-case table (metric, header, decimals)
 CASE_METRICS = [
@@ -137,7 +137,8 @@ def _interval_text(point: float, low: float, high: float, decimals: int, fixed: 
     if not np.isfinite(point):
         return "—"
     f = (lambda x: f"{x:.{decimals}f}") if fixed else (lambda x: fmt(x, decimals))
-    return f(float(point)) + (f" [{f(float(low))}, {f(float(high))}]" if high > low else "")
+    wide = high - low > 1e-9 * max(abs(float(point)), 1e-12)   # not a zero-width interval up to rounding
+    return f(float(point)) + (f" [{f(float(low))}, {f(float(high))}]" if wide else "")
 
 
 def aggregate_table(agg: Aggregates, controllers: list[str] | None = None) -> str:
@@ -215,6 +216,105 @@ def aggregate_lines(agg: Aggregates | None, run_dir: Path) -> list[str]:
     return lines
 
 
+# --- gap to the best possible (bench/oracle.py) --------------------------------------------------
+
+def gap_tables(everything: pd.DataFrame) -> tuple[str, str, list[str]] | None:
+    """The "gap to the best possible" of a metrics table: ``(nominal, scenarios, oracle_lines)`` —
+    a table of IAE / IAE* per case on the nominal scenario (mean [95 % CI] over seeds), one of its
+    IQM over every task of each case and over every task (rliable, as the aggregate), and one line
+    per case on the oracle itself (its IAE*, the full-preview bound, the solver).  None without
+    oracle figures."""
+    df = with_scenario(everything)
+    ratio = df[df.metric == "iae_ratio"]
+    if ratio.empty:
+        return None
+    ctrls = ordered(ratio.controller, controller_names())
+    cases = ordered(ratio.case, case_names())
+    nominal = ["| controller | " + " | ".join(cases) + " |", "|---|" + "---|" * len(cases)]
+    for ctrl in ctrls:
+        cells = []
+        for case in cases:
+            v = ratio[(ratio.controller == ctrl) & (ratio.case == case) & (ratio.scenario == "nominal")].value.to_numpy()
+            cells.append(_cell_text(summarise(v), 2, False) + f" (n={v.size})" if v.size else "—")
+        nominal.append(f"| {ctrl} | " + " | ".join(cells) + " |")
+    scores = score_table(df, metric="iae_ratio", cap=None)
+    scores = scores[np.isfinite(scores.score)]
+    sets = [(case, [t for t in ordered_tasks(scores) if t[0] == case]) for case in cases]
+    sets.append(("every task", ordered_tasks(scores)))
+    tables = {name: aggregate_iqm(scores, controllers=ctrls, tasks=tasks).set_index("controller") for name, tasks in sets}
+    head = "| controller | " + " | ".join(f"{name} ({len(tasks)} tasks)" for name, tasks in sets) + " |"
+    scen = [head, "|---|" + "---|" * len(sets)]
+    for ctrl in ctrls:
+        cells = []
+        for name, tasks in sets:
+            r = tables[name].loc[ctrl]
+            txt = _interval_text(r.iqm, r.iqm_low, r.iqm_high, 3)
+            if 0 < r.tasks < r.tasks_wanted:
+                txt += f" ({int(r.tasks)} of {int(r.tasks_wanted)})"
+            cells.append(txt)
+        scen.append(f"| {ctrl} | " + " | ".join(cells) + " |")
+    star = df[df.metric.isin(["iae_oracle", "iae_preview"])].drop_duplicates(["case", "scenario", "seed", "metric"])
+    lines = []
+    for case in cases:
+        s = star[(star.case == case) & (star.scenario == "nominal")]
+        o, p = s[s.metric == "iae_oracle"].value.to_numpy(), s[s.metric == "iae_preview"].value.to_numpy()
+        if o.size:
+            lines.append(f"- **{case}**: IAE* = {fmt(float(np.mean(o)), 3)} on the nominal scenario (mean over "
+                         f"{o.size} seeds); with every setpoint known in advance {fmt(float(np.mean(p)), 3)} "
+                         f"({fmt(100.0 * (1.0 - float(np.mean(p)) / float(np.mean(o))), 0)} % lower: what setpoint "
+                         "preview would be worth).")
+    return "\n".join(nominal) + "\n", "\n".join(scen) + "\n", lines
+
+
+def gap_note() -> str:
+    """How the gap figures are made (one paragraph, for every report that shows them)."""
+    return ("IAE* is the oracle's tracking cost (`bench/oracle.py`): the lowest Σ|e|·dt any controller could "
+            "reach within the input bounds, knowing the true (stressed) plant, its changes and every "
+            "disturbance in advance, without sensor noise, but learning each setpoint only when its segment "
+            "starts (solved segment by segment: an LP with HiGHS for the linear plants, a CasADi/IPOPT NLP for "
+            "the heating coil — a local optimum there). IAE / IAE* = 1 is the best possible; 2 means twice "
+            "the achievable error. The full-preview bound (every setpoint known from the start) is lower still "
+            "and no controller can beat it; a ratio below 1 against the segment-by-segment oracle means the "
+            "controller ended a segment in a state that suited the next setpoint better.")
+
+
+def oracle_cost_line(run_dir: Path) -> str:
+    """What the oracle cost in this folder (from the ``oracle/`` records)."""
+    from .oracle import read_records
+    recs = read_records(run_dir)
+    if not recs:
+        return ""
+    solved = [r for r in recs if not r.get("same_as")]
+    by = {}
+    for r in solved:
+        by.setdefault(r.get("method") or "failed", []).append(float(r["solve_s"]))
+    parts = ", ".join(f"{k} {len(v)} problems, {sum(v):.1f} s (max {max(v):.2f} s)" for k, v in sorted(by.items()))
+    bad = [r for r in recs if r.get("status") != "ok"]
+    text = (f"Oracle cost: {len(recs)} tasks, {len(solved)} distinct problems solved ({parts}); the others are "
+            "the same problem as one solved (a noise scenario, a seed that does not change the world).")
+    if bad:
+        text += (f" **The oracle of {len(bad)} task{'s' if len(bad) > 1 else ''} did not converge or failed** (" +
+                 ", ".join(sorted({task_label(r['task']['case'], r['task']['scenario']) for r in bad})[:8]) + "): see oracle/.")
+    return text
+
+
+def gap_lines(everything: pd.DataFrame, run_dir: Path) -> list[str]:
+    """The "gap to the best possible" section of ``summary.md``."""
+    made = gap_tables(everything)
+    if made is None:
+        return []
+    nominal, scen, oracle = made
+    lines = ["## Gap to the best possible", "", gap_note(), "", *oracle, "", oracle_cost_line(run_dir), "",
+             "IAE / IAE* on the nominal scenario, mean [95 % bootstrap CI] over seeds:", "", nominal,
+             "IAE / IAE* over every scenario of each case (nominal and stress) and over every task: IQM [95 % "
+             "stratified-bootstrap CI] (rliable, as the aggregate above):", "", scen]
+    for case in ordered(with_scenario(everything).case, case_names()):
+        fig = Path("figures") / f"{case}_gap.png"
+        if (run_dir / fig).exists():
+            lines += [f"![{case} gap]({fig.as_posix()})", ""]
+    return lines
+
+
 def cpu_line(records: list[dict[str, Any]]) -> str:
     """Which CPU models ran the cells, per controller (from each record's ``cpu``), and what that
     means for the timing columns, which compare only within one model."""
@@ -274,6 +374,7 @@ def write_summary(run_dir: str | Path) -> Path:
              f"{cfg.get('profile_description', '')} Code version `{cfg.get('code_version', 'unknown')}`.", "",
              describe(cfg), "", cpu_line(load_records(run_dir)), "", version_line(load_records(run_dir), cfg), ""]
     lines += aggregate_lines(aggregates(everything), run_dir)
+    lines += gap_lines(everything, run_dir)
     lines += [
              "Tables per case (below): each entry is the mean over seeds [95 % bootstrap CI]; for the learning "
              "controllers also the IQM over seeds. `IAE norm` = IAE / Σ|setpoint steps|. Units: plant time "
