@@ -102,7 +102,8 @@ def _selection_args(r: argparse.ArgumentParser, cases: tuple[str, ...], ctrls: t
     r.add_argument("--all", action="store_true", help="every controller on every case (= --suite nominal)")
     r.add_argument("--suite", choices=["nominal", "stress", "drl", "all"], default=None,
                    help="nominal: every controller on every case; stress: the same on every scenario of "
-                        "`python -m bench scenarios`; drl: the modern DRL rows; all: everything")
+                        "`python -m bench scenarios`; drl: the modern DRL rows on every case and scenario; all: "
+                        "everything")
     r.add_argument("--scenario", action="append", metavar="NAME",
                    help="a scenario to run, e.g. siso/mismatch-gain-1.3 (repeatable; its case's nominal cell "
                         "runs too)")

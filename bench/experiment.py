@@ -36,7 +36,10 @@ METRIC_COLUMNS = ["case", "scenario", "controller", "seed", "metric", "value"]
 NOMINAL = "nominal"
 #: the suites of ``bench run --suite``: which controllers (by their registry ``suites``) on which
 #: scenarios ("nominal": the case itself; "grid": every scenario of the documented grid)
-SUITES = {"nominal": (("nominal",), "nominal"), "stress": (("nominal",), "grid"), "drl": (("drl",), "nominal")}
+#: suite -> (the registry suites whose controllers it runs, "nominal" or "grid" of scenarios); the
+#: DRL rows run the stress grid like the classical ones: their agents are trained once per (case,
+#: seed) and deployed on every scenario of the case, as every other controller is
+SUITES = {"nominal": (("nominal",), "nominal"), "stress": (("nominal",), "grid"), "drl": (("drl",), "grid")}
 
 
 @dataclass(frozen=True)

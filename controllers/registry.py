@@ -196,7 +196,9 @@ def _import_class(target: str) -> type[Controller]:
 
 
 # --- the benchmark's own controllers --------------------------------------------------------------
-register_controller("pid", "controllers.pid:PIDController")
+#: the tuned PID: the ``pid`` row, and the base that residual RL corrects (controllers/sb3/residual.py,
+#: which builds it by this name, so no family imports another)
+TUNED_PID = register_controller("pid", "controllers.pid:PIDController").name
 register_controller("lmpc", "controllers.mpc:LinearMPC")
 register_controller("nmpc", "controllers.mpc:NonlinearMPC")
 #: the paper's agent and its case-4 variant pretrained offline (the paper reproduction report's rows)
@@ -221,6 +223,10 @@ register_controller("sac", "controllers.sb3:SB3Controller", options={"algo": "SA
                     color="magenta", suites=("drl",))
 register_controller("sb3_ddpg", "controllers.sb3:SB3Controller", options={"algo": "DDPG"}, label="DDPG (SB3)",
                     color="darkgoldenrod", suites=("drl",))
+#: residual RL on the tuned PID (controllers/sb3/residual.py): TD3 learns a correction of at most
+#: 10 % of the half input span added to the ``pid`` row's action; the PID keeps its integral action
+register_controller("td3_residual", "controllers.sb3:SB3Controller", options={"algo": "TD3", "residual": 0.1},
+                    label="TD3 residual on PID", color="teal", suites=("drl",))
 
 
 

@@ -158,6 +158,9 @@ class SB3Config:
     matmul: str = "portable"          # the networks' products: "portable" (controllers/matmul.py, the same bits on
                                       #   every x86-64 CPU; controllers/sb3/portable.py) | "mkl" (torch's nn.Linear,
                                       #   MKL's kernel for this CPU model: a host-specific opt-in)
+    residual: float | None = None     # residual RL on the tuned PID (controllers/sb3/residual.py): the agent's action
+                                      #   is a correction of at most residual × half the input span added to the
+                                      #   PID's; None: the agent sets the input itself
     cache_dir: str | None = None      # reuse/save trained models here (SB3 zip + JSON record), keyed by training_key
 
     def __post_init__(self) -> None:
@@ -184,6 +187,11 @@ class SB3Config:
                 raise ValueError(f"action_noise_sigma applies to off-policy algorithms only, not {self.algo}")
         if self.matmul not in ("portable", "mkl"):
             raise ValueError(f"matmul={self.matmul!r} is unknown; allowed: ['mkl', 'portable']")
+        if self.residual is not None and not 0.0 < self.residual <= 1.0:
+            raise ValueError(f"residual must lie in (0, 1] (a fraction of the half input span) or be None, "
+                             f"got {self.residual!r}")
+        if self.residual is not None and not self.normalize_actions:
+            raise ValueError("residual needs normalize_actions=True (the correction is in [−1, 1] units)")
         if self.reward is not None and self.reward not in ("linear", "polar", "case"):
             raise ValueError(f"reward={self.reward!r} is unknown; allowed: ['case', 'linear', 'polar', None]")
 

@@ -14,6 +14,9 @@ question, asked of a policy that does not learn online).  Online continuation is
 SB3 owns its environment loop (``learn``), and continuing inside the bench's closed loop would
 mean driving its replay buffer and ``train()`` by hand.
 
+With ``residual`` (:mod:`controllers.sb3.residual`) the agent corrects the tuned PID: ``act`` runs
+the PID, appends its normalised action to the observation and adds the bounded correction.
+
 ``SB3Controller.from_model(model, case)`` wraps a model trained elsewhere (e.g. on
 ``gymnasium.make("ProcessControl/PaperMachine-v0", normalize_actions=True)``) for the bench.
 """
@@ -52,10 +55,12 @@ class SB3Controller(Controller):
         from .train import env_settings, make_train_env
         env = make_train_env(self._train_case(), config)    # validates the reward/state options now
         self.env_settings = env_settings(env)
-        self.include_d = bool(env.include_d)
+        self.include_d = bool(env.unwrapped.include_d)
         from plants.env import action_map
         self._u_mid, self._u_half = action_map(case.plant)
-        self._normalized = bool(env.normalize_actions)     # the policy acts in [−1, 1], else in physical units
+        self._normalized = bool(self.env_settings["normalize_actions"])   # the policy acts in [−1, 1], else physical
+        #: residual RL: the tuned PID (designed on the training case, as in training) plus the correction
+        self._residual = getattr(env, "law", None)
         self.model: Any = None
         self.policy: NumpyPolicy | None = None
         self.train_info: dict[str, Any] = {}
@@ -118,7 +123,7 @@ class SB3Controller(Controller):
     def _install(self, model: Any, record: dict[str, Any]) -> None:
         self.model = model
         self.policy = from_model(model)
-        n_obs = 2 * self.plant.ny + (self.plant.nd if self.include_d else 0)
+        n_obs = 2 * self.plant.ny + (self.plant.nd if self.include_d else 0) + (self.plant.nu if self._residual else 0)
         if self.policy.n_in != n_obs:
             raise ValueError(f"the model's policy takes {self.policy.n_in} inputs, the controller gives {n_obs}")
         self.train_info = record
@@ -133,6 +138,8 @@ class SB3Controller(Controller):
     def reset(self) -> None:
         if self.policy is None:
             raise RuntimeError("SB3Controller.prepare() must run before reset()/act()")
+        if self._residual is not None:
+            self._residual.reset()
 
     def observation(self, m: Measurement) -> np.ndarray:
         """The environment's observation ``⟨y, y_sp[, d]⟩`` (float32) for measurement ``m``."""
@@ -147,6 +154,10 @@ class SB3Controller(Controller):
         check_measurement(m, self.plant.ny)
         if self.policy is None:
             raise RuntimeError("SB3Controller.prepare() must run before act()")
+        if self._residual is not None:
+            u_pid = self._residual.pid_action(m)
+            obs = np.concatenate((self.observation(m), self._residual.normalised(u_pid))).astype(np.float32)
+            return self._residual.combine(u_pid, self.policy(obs))
         a = self.policy(self.observation(m))
         return self._u_mid + self._u_half * a if self._normalized else a
 

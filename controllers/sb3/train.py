@@ -31,18 +31,29 @@ __all__ = ["make_train_env", "train_model", "load_cached", "save_cached", "cache
 
 
 def make_train_env(case: Any, cfg: SB3Config):
-    """The training environment for ``case`` with ``cfg``'s action, reward and state options."""
+    """The training environment for ``case`` with ``cfg``'s action, reward and state options
+    (with ``residual``: the PID-plus-correction wrapper of :mod:`controllers.sb3.residual`)."""
     from plants.env import ProcessControlEnv
-    return ProcessControlEnv(case, mode="train", normalize_actions=cfg.normalize_actions, reward=cfg.reward, c=cfg.reward_c,
-                             include_disturbances=cfg.include_disturbances, max_steps=cfg.episode_steps,
-                             hold_steps=cfg.hold_steps)
+    env = ProcessControlEnv(case, mode="train", normalize_actions=cfg.normalize_actions and cfg.residual is None,
+                            reward=cfg.reward, c=cfg.reward_c, include_disturbances=cfg.include_disturbances,
+                            max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps)
+    if cfg.residual is None:
+        return env
+    from .residual import ResidualPID, ResidualPIDEnv
+    return ResidualPIDEnv(env, ResidualPID(case, cfg.residual))
 
 
 def env_settings(env: Any) -> dict[str, Any]:
     """The resolved settings of a training environment (part of the training key and record)."""
-    return {"reward": env.reward_name, "reward_c": env.c, "include_disturbances": bool(env.include_d),
-            "episode_steps": env.max_steps, "hold_steps": env.hold_steps, "eps": np.asarray(env.eps).tolist(),
-            "normalize_actions": bool(env.normalize_actions)}
+    base = env.unwrapped
+    law = getattr(env, "law", None)
+    out = {"reward": base.reward_name, "reward_c": base.c, "include_disturbances": bool(base.include_d),
+           "episode_steps": base.max_steps, "hold_steps": base.hold_steps, "eps": np.asarray(base.eps).tolist(),
+           "normalize_actions": bool(base.normalize_actions) or law is not None}
+    if law is not None:
+        out["residual"] = law.residual
+        out["pid_gains"] = law.pid.prepare()["gains"]
+    return out
 
 
 def build_model(cfg: SB3Config, env: Any):
