@@ -40,7 +40,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -546,7 +546,6 @@ def ensure_oracles(out: str | Path, tasks: Sequence[tuple[str, str, int]],
     import os
 
     from plants.scenarios import make_world
-    from .io import atomic_write_json
     out = Path(out)
     by_digest: dict[str, dict[str, Any]] = {}
     for rec in read_records(out):
@@ -571,9 +570,9 @@ def ensure_oracles(out: str | Path, tasks: Sequence[tuple[str, str, int]],
     for key, digest in todo.items():
         if digest not in by_digest:
             first.setdefault(digest, key)
-    solved = _solve_all(list(first.values()), jobs if jobs is not None else len(os.sched_getaffinity(0)), problems)
-    for key, rec in solved.items():
-        by_digest[rec["problem_sha256"]] = _seal(rec)
+    for key, rec in _solve_all(list(first.values()), jobs if jobs is not None else len(os.sched_getaffinity(0)), problems):
+        rec = by_digest[rec["problem_sha256"]] = _seal(rec)
+        _write(out, key, rec)    # as each finishes: an interrupted report keeps what it solved
     for key, digest in todo.items():
         same = by_digest[digest]
         if first.get(digest) == key:
@@ -582,26 +581,35 @@ def ensure_oracles(out: str | Path, tasks: Sequence[tuple[str, str, int]],
             rec = _seal({**same, "task": {"case": key[0], "scenario": key[1], "seed": key[2]}, "solve_s": 0.0,
                          "same_as": task_id(**same["task"])})
         found[key] = rec
-        try:
-            atomic_write_json(oracle_path(out, *key), rec)
-        except OSError:
-            pass   # a read-only folder: the figures are still reported, only not cached
+        if first.get(digest) != key:
+            _write(out, key, rec)
     return found
 
 
+def _write(out: Path, key: tuple[str, str, int], rec: dict[str, Any]) -> None:
+    from .io import atomic_write_json
+    try:
+        atomic_write_json(oracle_path(out, *key), rec)
+    except OSError:
+        pass   # a read-only folder: the figures are still reported, only not cached
+
+
 def _solve_all(tasks: list[tuple[str, str, int]], jobs: int,
-               problems: dict[tuple[str, str, int], Problem]) -> dict[tuple[str, str, int], dict[str, Any]]:
-    """Every task's record: the LPs here (a fraction of a second each), the NLPs (seconds each) on
-    a pool of ``jobs`` processes when there are several."""
+               problems: dict[tuple[str, str, int], Problem]) -> Iterator[tuple[tuple[str, str, int], dict[str, Any]]]:
+    """Every task's record as it is solved: the LPs here (a fraction of a second each), the NLPs
+    (seconds each) on a pool of ``jobs`` processes when there are several."""
     nlp = [t for t in tasks if _models(problems[t]) is None]
-    out = {t: oracle_record(*t, problems[t]) for t in tasks if t not in nlp or jobs <= 1 or len(nlp) < 2}
-    rest = [t for t in nlp if t not in out]
-    if rest:
+    pooled = nlp if jobs > 1 and len(nlp) > 1 else []
+    for t in tasks:
+        if t not in pooled:
+            yield t, oracle_record(*t, problems[t])
+    if pooled:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(max_workers=min(jobs, len(rest)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            out.update(zip(rest, pool.map(_solve_task, rest)))
-    return out
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        with ProcessPoolExecutor(max_workers=min(jobs, len(pooled)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(_solve_task, t): t for t in pooled}
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
 
 
 def oracle_rows(metrics: dict[str, float], rec: dict[str, Any] | None) -> dict[str, float]:

@@ -129,3 +129,13 @@ def test_ratio_rows():
     assert oracle_rows({"iae": 6.0}, rec) == {"iae_oracle": 4.0, "iae_preview": 2.0, "iae_ratio": 1.5}
     assert np.isnan(oracle_rows({"iae": 6.0}, {"iae_oracle": float("nan"), "iae_preview": 1.0})["iae_ratio"])
     assert oracle_rows({"iae": 6.0}, None) == {}
+
+
+def test_nonlinear_problems_are_solved_on_a_pool_and_written_as_they_finish(tmp_path):
+    tasks = [("hvac", "nominal", 0), ("hvac", "nominal", 1), ("siso", "nominal", 0)]
+    got = ensure_oracles(tmp_path, tasks, jobs=2)
+    assert set(got) == set(tasks)
+    for t in tasks:
+        rec = json.loads(oracle_path(tmp_path, *t).read_text())
+        assert rec["status"] == "ok" and np.isfinite(rec["iae_oracle"]) and rec["iae_oracle"] >= rec["iae_preview"]
+    assert got[("hvac", "nominal", 0)]["method"] == "nlp-ipopt" and got[("siso", "nominal", 0)]["method"] == "lp-highs"
