@@ -22,7 +22,7 @@ from .stats import (BOOT_SEED, N_RESAMPLES, SCORE_CAP, SCORE_METRIC, aggregate_i
                     performance_profiles, probability_of_improvement, role, score_table, summarise, task_sets)
 
 __all__ = ["write_summary", "summary_tables", "fmt", "stat_table", "Aggregates", "aggregates", "aggregate_table",
-           "poi_table", "aggregate_lines", "gap_tables", "gap_note", "gap_lines"]
+           "poi_table", "aggregate_lines", "gap_tables", "gap_sentences", "gap_note", "gap_lines"]
 
 #: columns of the per-case table (metric, header, decimals)
 CASE_METRICS = [
@@ -263,7 +263,36 @@ def gap_tables(everything: pd.DataFrame) -> tuple[str, str, list[str]] | None:
                          f"{o.size} seeds); with every setpoint known in advance {fmt(float(np.mean(p)), 3)} "
                          f"({fmt(100.0 * (1.0 - float(np.mean(p)) / float(np.mean(o))), 0)} % lower: what setpoint "
                          "preview would be worth).")
+    lines += gap_sentences(ratio, tables, ctrls, cases)
     return "\n".join(nominal) + "\n", "\n".join(scen) + "\n", lines
+
+
+def gap_sentences(ratio: pd.DataFrame, iqm: dict[str, pd.DataFrame], ctrls: list[str], cases: list[str]) -> list[str]:
+    """What the gap tables say, from their numbers: per case the controller nearest the best
+    possible on the nominal scenario and over the case's scenarios, and over every task the
+    ranking of the controllers that ran every task."""
+    out = []
+    for case in cases:
+        nom = ratio[(ratio.case == case) & (ratio.scenario == "nominal")].groupby("controller").value.mean()
+        if nom.empty:
+            continue
+        def nearest(values: pd.Series) -> str:   # the best, and any within 0.1 % of it (a tie)
+            low = float(values.min())
+            return " and ".join(c for c in ctrls if c in values.index and values[c] <= low * (1.0 + 1e-3))
+
+        t = iqm[case]
+        full = t[(t.tasks == t.tasks_wanted) & t.iqm.notna()]
+        text = (f"- {case}: nearest the best possible on the nominal scenario: {nearest(nom)} "
+                f"({fmt(float(nom.min()), 2)}× the oracle's IAE)")
+        if not full.empty:
+            text += f"; over its {int(full.tasks.iloc[0])} scenarios {nearest(full.iqm)} (IQM {fmt(float(full.iqm.min()), 2)}×)"
+        out.append(text + ".")
+    every = iqm["every task"]
+    full = every[(every.tasks == every.tasks_wanted) & every.iqm.notna()].sort_values("iqm")
+    if len(full) > 1:
+        out.append("- Over every task, among the controllers that ran them all: " + ", ".join(
+            f"{c} {fmt(float(r.iqm), 2)}×" for c, r in full.iterrows()) + " the oracle's IAE (IQM).")
+    return out
 
 
 def gap_note() -> str:
