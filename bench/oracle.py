@@ -97,7 +97,8 @@ class Problem:
         h = hashlib.sha256(f"oracle-v{ORACLE_VERSION}".encode())
         kinds = {}
         for p in self.plants:
-            kinds[id(p)] = json.dumps([type(p).__module__, type(p).__qualname__, sorted(p.params.items())])
+            if id(p) not in kinds:   # one object per plant change: described once
+                kinds[id(p)] = json.dumps([type(p).__module__, type(p).__qualname__, sorted(p.params.items())])
         h.update(json.dumps([kinds[id(p)] for p in self.plants]).encode())
         for a in (self.x0, self.lo, self.hi, self.d, self.dy, self.ref, np.asarray(self.segments, dtype=float)):
             a = np.ascontiguousarray(a, dtype=float)
