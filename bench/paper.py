@@ -25,7 +25,7 @@ from .figures import LEARNING_CURVES, PERFORMANCE_PROFILES
 from .io import atomic_write_text, read_json
 from .formatting import fmt
 from .protocol import describe
-from .report import Aggregates, aggregate_note, aggregate_table, aggregates, gap_note, gap_tables, poi_table
+from .report import Aggregates, aggregate_note, aggregate_table, aggregates, gap_lines, poi_table
 from .robustness import HOLD
 
 __all__ = ["write_paper_report"]
@@ -466,18 +466,6 @@ def _aggregate_section(agg: Aggregates | None, run_dir: Path, out: Path) -> list
     return lines
 
 
-def _gap_section(everything: pd.DataFrame) -> list[str]:
-    """The gap to the best possible (:mod:`bench.oracle`): IAE / IAE* per case and controller."""
-    made = gap_tables(everything)
-    if made is None:
-        return []
-    nominal, scen, oracle = made
-    return ["## Gap to the best possible", "", gap_note(), "", *oracle, "",
-            "IAE / IAE* on the nominal scenario, mean [95 % bootstrap CI] over seeds:", "", nominal,
-            "Over every scenario of each case (nominal and stress) and over every task, IQM [95 % CI] (rliable):",
-            "", scen]
-
-
 def _figures_link(run_dir: Path, out: Path) -> str:
     """The run's figures folder relative to the report (the report links, never copies)."""
     return Path(os.path.relpath(run_dir.resolve() / "figures", out.resolve())).as_posix()
@@ -538,7 +526,7 @@ def write_paper_report(run_dir: str | Path, out: str | Path = "paper", paper_run
         "## The paper's claims next to ours", "", _claims_table(df, cfg, paper_df, paper_cfg), "",
     ]
     lines += _aggregate_section(aggregates(everything), run_dir, out)
-    lines += _gap_section(everything)
+    lines += gap_lines(everything, run_dir, _figures_link(run_dir, out))
     if paper_run is not None:
         lines += _paper_settings_section(Path(paper_run), out)
     lines += ["## Figures (ours, in the paper's order)", ""]

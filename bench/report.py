@@ -327,8 +327,9 @@ def oracle_cost_line(run_dir: Path) -> str:
     return text
 
 
-def gap_lines(everything: pd.DataFrame, run_dir: Path) -> list[str]:
-    """The "gap to the best possible" section of ``summary.md``."""
+def gap_lines(everything: pd.DataFrame, run_dir: Path, figures: str = "figures") -> list[str]:
+    """The "gap to the best possible" section of ``summary.md`` (and of the paper report, whose
+    links to the run's figures are ``figures``)."""
     made = gap_tables(everything)
     if made is None:
         return []
@@ -338,9 +339,9 @@ def gap_lines(everything: pd.DataFrame, run_dir: Path) -> list[str]:
              "IAE / IAE* over every scenario of each case (nominal and stress) and over every task: IQM [95 % "
              "stratified-bootstrap CI] (rliable, as the aggregate above):", "", scen]
     for case in ordered(with_scenario(everything).case, case_names()):
-        fig = Path("figures") / f"{case}_gap.png"
-        if (run_dir / fig).exists():
-            lines += [f"![{case} gap]({fig.as_posix()})", ""]
+        name = f"{case}_gap.png"
+        if (run_dir / "figures" / name).exists():
+            lines += [f"![{case} gap]({figures}/{name})", ""]
     return lines
 
 
