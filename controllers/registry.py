@@ -196,7 +196,7 @@ def _import_class(target: str) -> type[Controller]:
 
 
 # --- the benchmark's own controllers --------------------------------------------------------------
-#: the tuned PID: the ``pid`` row, and the base that residual RL corrects (controllers/sb3/residual.py,
+#: the tuned PID: the ``pid`` row, and the base that residual RL corrects (controllers/shaping.py,
 #: which builds it by this name, so no family imports another)
 TUNED_PID = register_controller("pid", "controllers.pid:PIDController").name
 register_controller("lmpc", "controllers.mpc:LinearMPC")
@@ -213,6 +213,12 @@ PAPER_AGENT_PRETRAINED = register_controller("ddpg_pretrained", "controllers.ddp
 register_controller("ddpg_dr", "controllers.ddpg:DDPGController",
                     options={"randomize_gain": 0.15, "randomize_time": 0.15}, label="ddpg_dr", color="tab:brown",
                     suites=("variants",))
+#: the paper's DDPG that also observes the error integral and its last input change, trained with the
+#: same domain randomisation as ``ddpg_dr`` (controllers/shaping.py): the paper's agent given the means
+#: to remove an offset; a DRL row (``--suite drl``)
+register_controller("ddpg_integral", PAPER_AGENT_TARGET,
+                    options={"integral": 20.0, "randomize_gain": 0.15, "randomize_time": 0.15},
+                    label="DDPG + error integral", color="darkred", suites=("drl",))
 #: Stable-Baselines3 agents (controllers/sb3), the rows of ``--suite drl``: SB3's off-policy
 #: continuous-action agents.  ``sb3`` takes any algorithm (``algo=``, or ``--controller sb3:ALGO``)
 #: and is in no suite (its default, TD3, is the ``td3`` row)
@@ -223,10 +229,19 @@ register_controller("sac", "controllers.sb3:SB3Controller", options={"algo": "SA
                     color="magenta", suites=("drl",))
 register_controller("sb3_ddpg", "controllers.sb3:SB3Controller", options={"algo": "DDPG"}, label="DDPG (SB3)",
                     color="darkgoldenrod", suites=("drl",))
-#: residual RL on the tuned PID (controllers/sb3/residual.py): TD3 learns a correction of at most
+#: residual RL on the tuned PID (controllers/shaping.py): TD3 learns a correction of at most
 #: 10 % of the half input span added to the ``pid`` row's action; the PID keeps its integral action
 register_controller("td3_residual", "controllers.sb3:SB3Controller", options={"algo": "TD3", "residual": 0.1},
                     label="TD3 residual on PID", color="teal", suites=("drl",))
+#: TD3 that also observes the error integral (time constant 20 samples, conditional integration)
+#: and its last input change, trained with domain randomisation (controllers/shaping.py)
+register_controller("td3_integral", "controllers.sb3:SB3Controller",
+                    options={"algo": "TD3", "integral": 20.0, "randomize_gain": 0.15, "randomize_time": 0.15},
+                    label="TD3 + error integral", color="indigo", suites=("drl",))
+#: RL that tunes the PID: TD3 schedules multipliers on the tuned PID's gains within their verified
+#: stable range (controllers/shaping.py, controllers/pid/schedule.py)
+register_controller("td3_pid_gains", "controllers.sb3:SB3Controller", options={"algo": "TD3", "pid_gains": 2.0},
+                    label="TD3-tuned PID", color="slateblue", suites=("drl",))
 
 
 

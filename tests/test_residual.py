@@ -1,4 +1,4 @@
-"""Residual RL on the tuned PID (controllers/sb3/residual.py): with a zero correction it is the
+"""Residual RL on the tuned PID (controllers/shaping.py): with a zero correction it is the
 PID exactly, in training and in deployment; the correction is bounded; bad options are refused."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from bench.runner import run_closed_loop
 from controllers import make_controller
 from controllers.sb3 import SB3Config
-from controllers.sb3.residual import ResidualPID, ResidualPIDEnv
+from controllers.shaping import ResidualPID, ShapedEnv
 from controllers.sb3.train import make_train_env
 from plants import make_case
 from plants.env import ProcessControlEnv
@@ -57,7 +57,7 @@ def test_the_correction_is_bounded():
 def test_training_env_observes_the_pid_and_with_zero_actions_follows_it():
     case = make_case("siso", seed=0)
     env = make_train_env(case, SB3Config(algo="TD3", residual=0.1, profile="quick"))
-    assert isinstance(env, ResidualPIDEnv)
+    assert isinstance(env, ShapedEnv)
     assert env.observation_space.shape == (3,) and env.action_space.shape == (1,)
     law = ResidualPID(case, 0.1)
     plain = ProcessControlEnv(case, mode="train")

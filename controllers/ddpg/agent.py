@@ -52,6 +52,9 @@ class Scaling:
     error: bool = False
     #: ``u = u_mid + u_map·z`` (``action_basis="svd"``); ``None``: ``u_map = diag(u_half)``
     u_map: np.ndarray | None = None
+    #: entries of an offset-free law appended after ``d`` (``DDPGConfig.integral``: the error integral
+    #: and the last input change, :class:`controllers.shaping.IntegralObservation`)
+    n_extra: int = 0
 
     @property
     def M(self) -> np.ndarray:
@@ -60,7 +63,9 @@ class Scaling:
 
     @classmethod
     def for_plant(cls, plant, include_disturbances: bool, clip: float | None = None, state_error: bool = False,
-                  error_scale: float = 1.0, action_basis: str = "box") -> "Scaling":
+                  error_scale: float = 1.0, action_basis: str = "box",
+                  extra: tuple[np.ndarray, np.ndarray] | None = None) -> "Scaling":
+        """``extra``: the bounds ``(lo, hi)`` of entries appended after ``d`` (an offset-free law's)."""
         lo, hi = (np.asarray(v, float) for v in plant.operating_range())   # outputs and setpoints
         parts_lo, parts_hi = [lo, lo], [hi, hi]
         if state_error:   # y − y_sp: centre 0, half-width error_scale·(hi − lo)/2
@@ -71,6 +76,11 @@ class Scaling:
             parts_lo.append(np.asarray(plant.d_min, float))
             parts_hi.append(np.asarray(plant.d_max, float))
             nd = plant.nd
+        n_extra = 0
+        if extra is not None:
+            parts_lo.append(np.asarray(extra[0], float))
+            parts_hi.append(np.asarray(extra[1], float))
+            n_extra = parts_lo[-1].size
         slo, shi = np.concatenate(parts_lo), np.concatenate(parts_hi)
         u_min, u_max = np.asarray(plant.u_min, float), np.asarray(plant.u_max, float)
         u_mid, u_half = (u_min + u_max) / 2, (u_max - u_min) / 2
@@ -80,7 +90,8 @@ class Scaling:
             u_map = svd_action_map(plant, u_mid, u_half)
         else:
             raise ValueError(f"action_basis={action_basis!r} is unknown; allowed: ['box', 'svd']")
-        return cls((slo + shi) / 2, (shi - slo) / 2, u_mid, u_half, plant.ny, nd, clip, bool(state_error), u_map)
+        return cls((slo + shi) / 2, (shi - slo) / 2, u_mid, u_half, plant.ny, nd, clip, bool(state_error), u_map,
+                   n_extra)
 
     @property
     def ns(self) -> int:
@@ -90,9 +101,12 @@ class Scaling:
     def nu(self) -> int:
         return self.u_mid.size
 
-    def state(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
-        """Physical ``y``, ``y_sp`` (and ``d``) → normalised state."""
+    def state(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None,
+              extra: np.ndarray | None = None) -> np.ndarray:
+        """Physical ``y``, ``y_sp`` (and ``d``, and a law's ``extra`` entries) → normalised state."""
         parts = [y, y_sp] if self.nd == 0 else [y, y_sp, d]
+        if self.n_extra:
+            parts.append(extra)
         return self.obs(np.concatenate(parts))
 
     def _clip(self, s: np.ndarray) -> np.ndarray:
@@ -138,7 +152,8 @@ class Scaling:
     def to_dict(self) -> dict:
         return {k: np.asarray(getattr(self, k)).tolist() for k in ("s_centre", "s_half", "u_mid", "u_half")} | {
             "ny": self.ny, "nd": self.nd, "clip": self.clip, "error": self.error,
-            "u_map": None if self.u_map is None else self.u_map.tolist()}
+            "u_map": None if self.u_map is None else self.u_map.tolist()} | (
+            {"n_extra": self.n_extra} if self.n_extra else {})
 
 
 def svd_action_map(plant, u_mid: np.ndarray, u_half: np.ndarray) -> np.ndarray:
@@ -348,6 +363,7 @@ class NumpyPolicy:
         self._x = self._x2[0]
         self._ny = scaling.ny
         self._error = scaling.error
+        self._e0 = 2 * scaling.ny + scaling.nd     # where a law's extra entries start
 
     def load_folded(self, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
         """Overwrite the weights in place with ``networks.fold_policy`` output of the same shapes.
@@ -360,7 +376,8 @@ class NumpyPolicy:
             np.copyto(dst[0], W)
             np.copyto(dst[1], b)
 
-    def __call__(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+    def __call__(self, y: np.ndarray, y_sp: np.ndarray, d: np.ndarray | None = None,
+                 extra: np.ndarray | None = None) -> np.ndarray:
         x, ny = self._x, self._ny
         x[:ny] = y
         if self._error:
@@ -368,7 +385,9 @@ class NumpyPolicy:
         else:
             x[ny:2 * ny] = y_sp
         if self.nd:
-            x[2 * ny:] = d
+            x[2 * ny:2 * ny + self.nd] = d
+        if extra is not None:
+            x[self._e0:] = extra
         if self._xlo is not None:
             np.clip(x, self._xlo, self._xhi, out=x)
         h, h2, u = self._h, self._h2, self._u

@@ -107,6 +107,8 @@ class DDPGConfig:
     updates_per_step: int = 1         # Alg. 1: one minibatch update per env step
 
     # --- domain randomisation (ours; the stress suite's variant ``ddpg_dr``) ---------------------
+    integral: float | None = None     # the error integral (time constant [samples], anti-windup) and the last input
+                                      #   change appended to the state (controllers/shaping.py); None: not
     randomize_gain: float = 0.0       # each training episode's plant: gain parameters × U[1 − r, 1 + r]
     randomize_time: float = 0.0       #   and dynamics parameters (Plant.time_params) × U[1 − r, 1 + r];
                                       #   0: the nominal plant only (Table 1)
@@ -290,6 +292,8 @@ class DDPGConfig:
             raise ValueError(f"online_recent must be ≥ 1 or None, got {self.online_recent!r}")
         if self.online_recent_since_relearn is not None and self.online_recent_since_relearn < 1:
             raise ValueError(f"online_recent_since_relearn must be ≥ 1 or None, got {self.online_recent_since_relearn!r}")
+        if self.integral is not None and not self.integral >= 1.0:
+            raise ValueError(f"integral must be a time constant of at least 1 sample or None, got {self.integral!r}")
         for k in ("randomize_gain", "randomize_time"):
             if not 0.0 <= getattr(self, k) < 0.5:
                 raise ValueError(f"{k} must lie in [0, 0.5), got {getattr(self, k)!r}")
@@ -313,7 +317,7 @@ class DDPGConfig:
 
     #: fields added after agents were cached: part of the key only when set, so that the keys of
     #: every configuration without them (and their cached agents) stay what they were
-    KEYED_ONLY_IF_SET = frozenset({"randomize_gain", "randomize_time", "precision"})
+    KEYED_ONLY_IF_SET = frozenset({"randomize_gain", "randomize_time", "precision", "integral"})
 
     def training_key(self, case: str, steps: int) -> str:
         """A file-name-safe key for the agent offline training produces on ``case`` in ``steps``."""

@@ -92,8 +92,12 @@ class DDPGController(Controller):
         self.reward_name = config.reward or case.reward
         from plants.rewards import REWARDS
         self._reward = REWARDS[self.reward_name]
+        from .train import make_law
+        #: the offset-free law (``integral``: the error integral in the state, controllers/shaping.py) or None
+        self._law = make_law(case, config)
         self.scaling = Scaling.for_plant(case.plant, config.include_disturbances, config.state_clip,
-                                         config.state_error, config.error_scale, config.action_basis)
+                                         config.state_error, config.error_scale, config.action_basis,
+                                         extra=None if self._law is None else self._law.bounds())
         self.agent: DDPGAgent | None = None
         self.policy = None
         self.train_info: dict[str, Any] = {}
@@ -197,6 +201,9 @@ class DDPGController(Controller):
             raise RuntimeError("DDPGController.prepare() must run before reset()/act()")
         cfg = self.config
         self._pending: Measurement | None = None
+        self._pending_extra: np.ndarray | None = None
+        if self._law is not None:
+            self._law.reset()
         if self.online:
             if self._prepared_state is None:
                 self._prepared_state = self._agent_state()
@@ -245,17 +252,25 @@ class DDPGController(Controller):
 
     def act(self, m: Measurement) -> np.ndarray:
         check_measurement(m, self.plant.ny, self.plant.nd if self.scaling.nd else None)
+        law = self._law
         if not self.online:
-            return self.policy(m.y, m.y_sp, m.d if self.scaling.nd else None)
+            if law is None:
+                return self.policy(m.y, m.y_sp, m.d if self.scaling.nd else None)
+            u = self.policy(m.y, m.y_sp, m.d if self.scaling.nd else None, law.extra(m))
+            law.record_input(u)
+            return u
         sc = self.scaling
+        extra = None if law is None else law.extra(m)
         if self._warmup_left > 0:
             u = sc.to_phys(self.agent.random_z())
         else:
-            u = self.policy(m.y, m.y_sp, m.d if sc.nd else None)
+            u = self.policy(m.y, m.y_sp, m.d if sc.nd else None, extra)
             if self.switch.learning:                                   # §8.7: noise only while learning
                 self.agent.noise.sigma = self._online_sigma()
                 u = u + sc.to_delta(self.agent.noise.sample())
-        self._pending = m                                              # the transition is formed in observe()
+        if law is not None:
+            law.record_input(u)
+        self._pending, self._pending_extra = m, extra                  # the transition is formed in observe()
         return u
 
     def observe(self, m_next: Measurement, u_applied: np.ndarray) -> None:
@@ -265,9 +280,9 @@ class DDPGController(Controller):
         cfg, sc, agent = self.config, self.scaling, self.agent
         m = self._pending
         y, y_sp = np.asarray(m.y, dtype=float), np.asarray(m.y_sp, dtype=float)
-        s = sc.state(y, y_sp, m.d if sc.nd else None)
+        s = sc.state(y, y_sp, m.d if sc.nd else None, self._pending_extra)
         # s' keeps the setpoint of s (Alg. 1 line 10: s' ← ⟨y_{t+1}, y_set⟩)
-        s2 = sc.state(m_next.y, y_sp, m_next.d if sc.nd else None)
+        s2 = sc.state(m_next.y, y_sp, m_next.d if sc.nd else None, None if self._law is None else self._law.peek())
         r = self._reward(y, m_next.y, y_sp, self.case.eps, cfg.reward_c)   # eq. 17 / 18
         learning = self.switch.learning
         self._t_online += 1

@@ -38,6 +38,35 @@ def noise_sigma_at(cfg, step: int, steps: int) -> float:
     return cfg.noise_sigma + (cfg.noise_sigma_final - cfg.noise_sigma) * frac
 
 
+def make_law(case, cfg):
+    """The offset-free law of ``cfg`` (``integral``: :class:`controllers.shaping.IntegralObservation`), or None."""
+    if cfg.integral is None:
+        return None
+    from ..shaping import IntegralObservation
+    return IntegralObservation(case, cfg.integral)
+
+
+class _States:
+    """Normalised states of an environment's observations, with the law's entries appended."""
+
+    def __init__(self, scaling, law) -> None:
+        self.sc, self.law = scaling, law
+
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        if self.law is not None:
+            self.law.reset()
+        return self.next(obs, info)
+
+    def next(self, obs: np.ndarray, info: dict[str, Any], u_applied: np.ndarray | None = None) -> np.ndarray:
+        """The state after a step that applied ``u_applied`` (None: an episode's first state)."""
+        if self.law is None:
+            return self.sc.obs(obs)
+        from ..shaping import measurement
+        if u_applied is not None:
+            self.law.record_input(u_applied)
+        return self.sc.obs(np.concatenate([obs, self.law.extra(measurement(obs, info, self.sc.ny))]))
+
+
 def _make_env(case, cfg, reward: str):
     """The training environment; with ``randomize_gain``/``randomize_time`` each episode's plant is
     a random variation of the nominal one (domain randomisation; training episodes only)."""
@@ -53,6 +82,11 @@ def _make_env(case, cfg, reward: str):
                              max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps, plant_sampler=sampler)
 
 
+def _measurement(obs, info, ny):
+    from ..shaping import measurement
+    return measurement(obs, info, ny)
+
+
 def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed: int = SELECT_SEED) -> dict[str, float]:
     """Deterministic policy on ``episodes`` fresh *training* episodes (fixed validation seed,
     never the evaluation scenario), run for the full episode length without early end: mean
@@ -62,21 +96,29 @@ def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed:
     pol = agent.numpy_policy()
     sc = agent.scaling
     ny = sc.ny
+    law = make_law(case, cfg)
     tails, inside = [], []
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
+    if law is not None:
+        law.reset()
     for _ in range(episodes):
         errs = []
         done = False
         while not done:
             y, ysp = obs[:ny], obs[ny:2 * ny]
-            u = pol(y, ysp, obs[2 * ny:] if sc.nd else None)
-            obs, _, term, trunc, _ = env.step(np.clip(u, env.case.plant.u_min, env.case.plant.u_max))
+            extra = None if law is None else law.extra(_measurement(obs, info, ny))
+            u = pol(y, ysp, obs[2 * ny:2 * ny + sc.nd] if sc.nd else None, extra)
+            obs, _, term, trunc, info = env.step(np.clip(u, env.case.plant.u_min, env.case.plant.u_max))
+            if law is not None:
+                law.record_input(info["u_applied"])
             errs.append(np.max(np.abs(obs[:ny] - obs[ny:2 * ny]) / env.eps))
             done = term or trunc
         k = max(1, len(errs) // 5)
         tails.append(float(np.mean(errs[-k:])))
         inside.append(float(errs[-1] <= 1.0))
-        obs, _ = env.reset()
+        obs, info = env.reset()
+        if law is not None:
+            law.reset()
     return {"val_tail_err_over_eps": float(np.mean(tails)), "val_frac_within_eps": float(np.mean(inside))}
 
 
@@ -103,8 +145,9 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
     env = _make_env(case, cfg, reward)
     sc = agent.scaling
     ny = sc.ny
-    obs, _ = env.reset(seed=agent.env_seed)
-    s = sc.obs(obs)
+    states = _States(sc, make_law(case, cfg))
+    obs, info = env.reset(seed=agent.env_seed)
+    s = states.reset(obs, info)
     agent.noise.reset()
     curve: list[dict[str, Any]] = []
     vals: list[dict[str, Any]] = []
@@ -124,7 +167,7 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
             agent.noise.sigma = noise_sigma_at(cfg, step, steps)
         z = agent.random_z() if warm else agent.policy_z(s) + agent.noise.sample()
         obs2, r, term, trunc, info = env.step(sc.to_phys(z))
-        s2 = sc.obs(obs2)
+        s2 = states.next(obs2, info, info["u_applied"])
         agent.store(s, sc.to_norm(info["u_applied"]), r, s2)
         if not warm:
             agent.learn(cfg.updates_per_step)
@@ -139,8 +182,8 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
                 recent = curve[-20:]
                 bar.set_postfix(ret=f"{np.mean([c['return'] for c in recent]):.1f}",
                                 abs_e=f"{np.mean([c['mean_abs_e'] for c in recent]):.3f}", refresh=False)
-            obs, _ = env.reset()
-            s = sc.obs(obs)
+            obs, info = env.reset()
+            s = states.reset(obs, info)
             agent.noise.reset()
             ep_ret, ep_err, ep_len = 0.0, 0.0, 0
         if bar is not None and step % 500 == 0:

@@ -108,6 +108,13 @@ class PIDController(Controller):
         self._started = True
         return np.array(law.update(rs, ys))
 
+    def gain_schedule(self, max_factor: float = 2.0, ms_max: float = 2.0) -> Any:
+        """A :class:`controllers.pid.schedule.GainSchedule` on this (prepared) controller's loops:
+        multipliers on its gains within a verified stable range (what an agent that tunes the PID
+        acts on)."""
+        from .schedule import GainSchedule
+        return GainSchedule(self, max_factor, ms_max)
+
     def stats(self) -> dict[str, float]:
         """``saturated_steps``: loop-samples where the PID output was clipped to a bound."""
         return {"saturated_steps": float(self._law.saturated) if self._law is not None else 0.0}

@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "OMEGA_DT", "SIMCModel", "TunedGains", "rga", "choose_pairing", "static_model", "simc_model", "simc_gains",
     "plant_frequency_response", "loop_analysis", "loop_transfer_function", "loop_margins", "tuning_episodes",
-    "simulate_episodes", "build_law", "tune_pid",
+    "simulate_episodes", "build_law", "tune_pid", "robustness_models",
 ]
 
 #: frequency grid of the sensitivity peak, ω·dt in rad/sample, from far below the slowest plant
@@ -385,6 +385,21 @@ def _gains_from(z: np.ndarray, start: Sequence[LoopGains], derivative: bool) -> 
     return out
 
 
+def robustness_models(plant: "Plant", lm: "LinearModel", episodes: Sequence[Any]) -> tuple[list, list[np.ndarray]]:
+    """The linear models of the robustness check and their frequency responses: the design
+    linearisation ``lm`` and every tuning episode's operating point (its setpoint at its mean
+    disturbance), duplicates (linear plants) dropped; one :func:`plant_frequency_response` per
+    model, so a search reuses them."""
+    models = [lm]
+    for ep in episodes:
+        d_mean = ep.d.mean(axis=0) if plant.nd else None
+        xe, ue = steady_state_for_output(plant, ep.setpoint, d_mean)
+        lme = plant.linearize(xe, ue, d_mean)
+        if not any(np.allclose(lme.A, m.A) and np.allclose(lme.B, m.B) and np.allclose(lme.C, m.C) for m in models):
+            models.append(lme)
+    return models, [plant_frequency_response(m) for m in models]
+
+
 def tune_pid(case: Any, config: PIDConfig | None = None) -> TunedGains:
     """Design and tune the ``pid`` controller for ``case`` (procedure: :mod:`controllers.pid`).
 
@@ -406,16 +421,7 @@ def tune_pid(case: Any, config: PIDConfig | None = None) -> TunedGains:
     lm = plant.linearize(x_op, u_op, plant.d_nominal if plant.nd else None)
     static = static_model(plant, lm)
 
-    # linear models for the robustness check: the design point and every tuning episode's
-    # operating point (its setpoint at its mean disturbance); duplicates (linear plants) dropped
-    models = [lm]
-    for ep in episodes:
-        d_mean = ep.d.mean(axis=0) if plant.nd else None
-        xe, ue = steady_state_for_output(plant, ep.setpoint, d_mean)
-        lme = plant.linearize(xe, ue, d_mean)
-        if not any(np.allclose(lme.A, m.A) and np.allclose(lme.B, m.B) and np.allclose(lme.C, m.C) for m in models):
-            models.append(lme)
-    responses = [plant_frequency_response(m) for m in models]  # once per model: the search reuses them
+    models, responses = robustness_models(plant, lm, episodes)
 
     # 2. pairing by RGA of the steady-state gain
     lam = rga(static.G0)

@@ -158,9 +158,15 @@ class SB3Config:
     matmul: str = "portable"          # the networks' products: "portable" (controllers/matmul.py, the same bits on
                                       #   every x86-64 CPU; controllers/sb3/portable.py) | "mkl" (torch's nn.Linear,
                                       #   MKL's kernel for this CPU model: a host-specific opt-in)
-    residual: float | None = None     # residual RL on the tuned PID (controllers/sb3/residual.py): the agent's action
-                                      #   is a correction of at most residual × half the input span added to the
-                                      #   PID's; None: the agent sets the input itself
+    # offset-free formulations (controllers/shaping.py; at most one of the three):
+    residual: float | None = None     # residual RL on the tuned PID: the agent's action is a correction of at most
+                                      #   residual × half the input span added to the PID's
+    integral: float | None = None     # the error integral (time constant [samples], anti-windup) and the last input
+                                      #   change appended to the observation; the agent sets the input
+    pid_gains: float | None = None    # RL that tunes the PID: the actions are multipliers on the tuned PID's gains,
+                                      #   at most this factor (within the verified stable range)
+    randomize_gain: float = 0.0       # domain randomisation: each training episode's plant gain × U[1 ± this]
+    randomize_time: float = 0.0       #   and its dynamics (time constants) × U[1 ± this]; 0: the nominal plant
     cache_dir: str | None = None      # reuse/save trained models here (SB3 zip + JSON record), keyed by training_key
 
     def __post_init__(self) -> None:
@@ -190,8 +196,18 @@ class SB3Config:
         if self.residual is not None and not 0.0 < self.residual <= 1.0:
             raise ValueError(f"residual must lie in (0, 1] (a fraction of the half input span) or be None, "
                              f"got {self.residual!r}")
-        if self.residual is not None and not self.normalize_actions:
-            raise ValueError("residual needs normalize_actions=True (the correction is in [−1, 1] units)")
+        shaped = [k for k in ("residual", "integral", "pid_gains") if getattr(self, k) is not None]
+        if len(shaped) > 1:
+            raise ValueError(f"choose at most one of residual, integral and pid_gains, got {shaped}")
+        if shaped and not self.normalize_actions:
+            raise ValueError(f"{shaped[0]} needs normalize_actions=True (the agent acts in [−1, 1] units)")
+        if self.integral is not None and not self.integral >= 1.0:
+            raise ValueError(f"integral must be a time constant of at least 1 sample or None, got {self.integral!r}")
+        if self.pid_gains is not None and not 1.0 < self.pid_gains < float("inf"):
+            raise ValueError(f"pid_gains must be a factor > 1 or None, got {self.pid_gains!r}")
+        for k in ("randomize_gain", "randomize_time"):
+            if not 0.0 <= getattr(self, k) < 1.0:
+                raise ValueError(f"{k} must lie in [0, 1), got {getattr(self, k)!r}")
         if self.reward is not None and self.reward not in ("linear", "polar", "case"):
             raise ValueError(f"reward={self.reward!r} is unknown; allowed: ['case', 'linear', 'polar', None]")
 
@@ -222,11 +238,16 @@ class SB3Config:
     #: fields that do not change what training produces (excluded from ``training_key``)
     NOT_TRAINING = frozenset({"profile", "cache_dir", "train_steps", "budget_scale"})
 
+    #: fields added after models were cached: part of the key only when set, so that the keys of every
+    #: configuration without them (and their cached models) stay what they were
+    KEYED_ONLY_IF_SET = frozenset({"integral", "pid_gains", "randomize_gain", "randomize_time"})
+
     def training_key(self, case: str, steps: int, env: dict[str, Any]) -> str:
         """A file-name-safe key for the model that training on ``case`` for ``steps`` env steps with
         the resolved environment settings ``env`` produces (with the SB3 version)."""
         import stable_baselines3
-        d = {k: v for k, v in dataclasses.asdict(self).items() if k not in self.NOT_TRAINING}
+        d = {k: v for k, v in dataclasses.asdict(self).items()
+             if k not in self.NOT_TRAINING and not (k in self.KEYED_ONLY_IF_SET and v == getattr(SB3Config, k))}
         d.update(case=case, steps=steps, env=env, noise=self.noise_sigma, sb3=stable_baselines3.__version__,
                  format=1, net_arch=list(self.net_arch))
         h = hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:12]

@@ -14,8 +14,10 @@ question, asked of a policy that does not learn online).  Online continuation is
 SB3 owns its environment loop (``learn``), and continuing inside the bench's closed loop would
 mean driving its replay buffer and ``train()`` by hand.
 
-With ``residual`` (:mod:`controllers.sb3.residual`) the agent corrects the tuned PID: ``act`` runs
-the PID, appends its normalised action to the observation and adds the bounded correction.
+With an offset-free formulation (``residual``, ``integral`` or ``pid_gains``;
+:mod:`controllers.shaping`) ``act`` appends the law's entries to the observation and maps the
+policy's action through the law: the PID plus a bounded correction, the input itself next to the
+error integral, or the PID with the gains the policy schedules.
 
 ``SB3Controller.from_model(model, case)`` wraps a model trained elsewhere (e.g. on
 ``gymnasium.make("ProcessControl/PaperMachine-v0", normalize_actions=True)``) for the bench.
@@ -59,8 +61,9 @@ class SB3Controller(Controller):
         from plants.env import action_map
         self._u_mid, self._u_half = action_map(case.plant)
         self._normalized = bool(self.env_settings["normalize_actions"])   # the policy acts in [−1, 1], else physical
-        #: residual RL: the tuned PID (designed on the training case, as in training) plus the correction
-        self._residual = getattr(env, "law", None)
+        #: the offset-free law (controllers/shaping.py; a PID in it is designed on the training case, as in
+        #: training), or None: the policy sets the input
+        self._law = getattr(env, "law", None)
         self.model: Any = None
         self.policy: NumpyPolicy | None = None
         self.train_info: dict[str, Any] = {}
@@ -123,7 +126,7 @@ class SB3Controller(Controller):
     def _install(self, model: Any, record: dict[str, Any]) -> None:
         self.model = model
         self.policy = from_model(model)
-        n_obs = 2 * self.plant.ny + (self.plant.nd if self.include_d else 0) + (self.plant.nu if self._residual else 0)
+        n_obs = 2 * self.plant.ny + (self.plant.nd if self.include_d else 0) + (self._law.n_extra if self._law else 0)
         if self.policy.n_in != n_obs:
             raise ValueError(f"the model's policy takes {self.policy.n_in} inputs, the controller gives {n_obs}")
         self.train_info = record
@@ -138,8 +141,8 @@ class SB3Controller(Controller):
     def reset(self) -> None:
         if self.policy is None:
             raise RuntimeError("SB3Controller.prepare() must run before reset()/act()")
-        if self._residual is not None:
-            self._residual.reset()
+        if self._law is not None:
+            self._law.reset()
 
     def observation(self, m: Measurement) -> np.ndarray:
         """The environment's observation ``⟨y, y_sp[, d]⟩`` (float32) for measurement ``m``."""
@@ -154,10 +157,9 @@ class SB3Controller(Controller):
         check_measurement(m, self.plant.ny)
         if self.policy is None:
             raise RuntimeError("SB3Controller.prepare() must run before act()")
-        if self._residual is not None:
-            u_pid = self._residual.pid_action(m)
-            obs = np.concatenate((self.observation(m), self._residual.normalised(u_pid))).astype(np.float32)
-            return self._residual.combine(u_pid, self.policy(obs))
+        if self._law is not None:
+            obs = np.concatenate((self.observation(m), self._law.extra(m))).astype(np.float32)
+            return self._law.input(m, self.policy(obs))
         a = self.policy(self.observation(m))
         return self._u_mid + self._u_half * a if self._normalized else a
 

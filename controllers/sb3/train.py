@@ -1,7 +1,8 @@
 """Training an SB3 agent on a case's training episodes, and the run's model cache.
 
 The environment is ``plants.ProcessControlEnv(case, mode="train", normalize_actions=True, …)``
-(wrapped in SB3's ``Monitor`` for the learning curve): the case's training sampler, the 200-step
+(wrapped in SB3's ``Monitor`` for the learning curve; with an offset-free formulation in
+:class:`controllers.shaping.ShapedEnv` first): the case's training sampler, the 200-step
 episodes with the §8.1 early end, eq. 17 and ``⟨y, y_sp[, d]⟩`` — see :mod:`controllers.sb3.config`.
 SB3 is seeded with the configuration's seed and trains on one torch thread (restored afterwards);
 the evaluation scenario is never used.
@@ -30,17 +31,38 @@ from .config import SB3Config, algorithm_class, changes_from_sb3_defaults
 __all__ = ["make_train_env", "train_model", "load_cached", "save_cached", "cache_lock"]
 
 
+def make_shaping(case: Any, cfg: SB3Config) -> Any:
+    """The law between agent and plant that ``cfg`` names (:mod:`controllers.shaping`), or None."""
+    from .. import shaping
+    if cfg.residual is not None:
+        return shaping.ResidualPID(case, cfg.residual)
+    if cfg.integral is not None:
+        return shaping.IntegralObservation(case, cfg.integral)
+    if cfg.pid_gains is not None:
+        return shaping.PIDGains(case, cfg.pid_gains)
+    return None
+
+
 def make_train_env(case: Any, cfg: SB3Config):
-    """The training environment for ``case`` with ``cfg``'s action, reward and state options
-    (with ``residual``: the PID-plus-correction wrapper of :mod:`controllers.sb3.residual`)."""
+    """The training environment for ``case`` with ``cfg``'s action, reward and state options (with
+    ``residual``, ``integral`` or ``pid_gains``: wrapped in :class:`controllers.shaping.ShapedEnv`;
+    with ``randomize_gain``/``randomize_time``: each episode's plant a random variation of the
+    nominal one)."""
     from plants.env import ProcessControlEnv
-    env = ProcessControlEnv(case, mode="train", normalize_actions=cfg.normalize_actions and cfg.residual is None,
+    law = make_shaping(case, cfg)
+    sampler = None
+    if cfg.randomize_gain or cfg.randomize_time:
+        nominal = case.plant
+
+        def sampler(rng):
+            return nominal.randomized(rng, cfg.randomize_gain, cfg.randomize_time)
+    env = ProcessControlEnv(case, mode="train", normalize_actions=cfg.normalize_actions and law is None,
                             reward=cfg.reward, c=cfg.reward_c, include_disturbances=cfg.include_disturbances,
-                            max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps)
-    if cfg.residual is None:
+                            max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps, plant_sampler=sampler)
+    if law is None:
         return env
-    from .residual import ResidualPID, ResidualPIDEnv
-    return ResidualPIDEnv(env, ResidualPID(case, cfg.residual))
+    from ..shaping import ShapedEnv
+    return ShapedEnv(env, law)
 
 
 def env_settings(env: Any) -> dict[str, Any]:
@@ -51,8 +73,7 @@ def env_settings(env: Any) -> dict[str, Any]:
            "episode_steps": base.max_steps, "hold_steps": base.hold_steps, "eps": np.asarray(base.eps).tolist(),
            "normalize_actions": bool(base.normalize_actions) or law is not None}
     if law is not None:
-        out["residual"] = law.residual
-        out["pid_gains"] = law.pid.prepare()["gains"]
+        out.update(law.settings())
     return out
 
 
