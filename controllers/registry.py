@@ -233,6 +233,10 @@ register_controller("sb3_ddpg", "controllers.sb3:SB3Controller", options={"algo"
 #: 10 % of the half input span added to the ``pid`` row's action; the PID keeps its integral action
 register_controller("td3_residual", "controllers.sb3:SB3Controller", options={"algo": "TD3", "residual": 0.1},
                     label="TD3 residual on PID", color="teal", suites=("drl",))
+#: the ``td3`` row's siso model on plant_change, learning on through SB3's own learn loop during the run
+#: (controllers/sb3/online.py): the SB3 counterpart of the paper's online DDPG
+register_controller("td3_online", "controllers.sb3:SB3Controller", options={"algo": "TD3", "online": True},
+                    label="TD3 (SB3), online", color="dimgray", needs_pretrain_case=True, suites=("drl",))
 #: TD3 that also observes the error integral (time constant 20 samples, conditional integration)
 #: and its last input change, trained with domain randomisation (controllers/shaping.py)
 register_controller("td3_integral", "controllers.sb3:SB3Controller",

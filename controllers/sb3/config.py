@@ -167,6 +167,8 @@ class SB3Config:
                                       #   at most this factor (within the verified stable range)
     randomize_gain: float = 0.0       # domain randomisation: each training episode's plant gain × U[1 ± this]
     randomize_time: float = 0.0       #   and its dynamics (time constants) × U[1 ± this]; 0: the nominal plant
+    online: bool = False              # on a case with plant changes: keep learning through SB3's own learn loop
+                                      #   during the scored run (controllers/sb3/online.py); False: deployed frozen
     cache_dir: str | None = None      # reuse/save trained models here (SB3 zip + JSON record), keyed by training_key
 
     def __post_init__(self) -> None:
@@ -196,6 +198,8 @@ class SB3Config:
         if self.residual is not None and not 0.0 < self.residual <= 1.0:
             raise ValueError(f"residual must lie in (0, 1] (a fraction of the half input span) or be None, "
                              f"got {self.residual!r}")
+        if self.online and not self.off_policy:
+            raise ValueError(f"online=True continues an off-policy learner (replay buffer); {self.algo} is on-policy")
         shaped = [k for k in ("residual", "integral", "pid_gains") if getattr(self, k) is not None]
         if len(shaped) > 1:
             raise ValueError(f"choose at most one of residual, integral and pid_gains, got {shaped}")
@@ -236,7 +240,7 @@ class SB3Config:
         return {"net_arch": arch if self.off_policy else {"pi": arch, "vf": list(arch)}}
 
     #: fields that do not change what training produces (excluded from ``training_key``)
-    NOT_TRAINING = frozenset({"profile", "cache_dir", "train_steps", "budget_scale"})
+    NOT_TRAINING = frozenset({"profile", "cache_dir", "train_steps", "budget_scale", "online"})
 
     #: fields added after models were cached: part of the key only when set, so that the keys of every
     #: configuration without them (and their cached models) stay what they were

@@ -10,9 +10,9 @@ A case that names a ``pretrain_case`` (``plant_change``: ``siso``, the same nomi
 same training sampler) is trained on that case's episodes, so its model is the pretrain case's
 one — loaded from the cache when the siso cell of the same seed ran first: on ``plant_change``
 the row is the *deployed* siso policy meeting the doubled gain without learning (paper case 4's
-question, asked of a policy that does not learn online).  Online continuation is not offered:
-SB3 owns its environment loop (``learn``), and continuing inside the bench's closed loop would
-mean driving its replay buffer and ``train()`` by hand.
+question, asked of a policy that does not learn online) — or, with ``online=True``, the same
+policy continuing to learn through SB3's own ``learn`` loop on the scored trajectory
+(:mod:`controllers.sb3.online`; ``learns_online``).
 
 With an offset-free formulation (``residual``, ``integral`` or ``pid_gains``;
 :mod:`controllers.shaping`) ``act`` appends the law's entries to the observation and maps the
@@ -67,6 +67,14 @@ class SB3Controller(Controller):
         self.model: Any = None
         self.policy: NumpyPolicy | None = None
         self.train_info: dict[str, Any] = {}
+        #: ``online=True`` on a case with plant changes: SB3's learn loop runs through the scored run
+        self.learns_online = bool(config.online and getattr(case, "events", None))
+        if config.online and not self.learns_online:
+            raise ValueError(f"online=True learns during a run with plant changes; case {case.name!r} has none")
+        if self.learns_online and self._law is not None:
+            raise ValueError("online=True is not offered with residual, integral or pid_gains")
+        self._online: Any = None
+        self._pending: Measurement | None = None
 
     @classmethod
     def from_model(cls, model: Any, case: Any, config: SB3Config | None = None) -> "SB3Controller":
@@ -126,6 +134,11 @@ class SB3Controller(Controller):
     def _install(self, model: Any, record: dict[str, Any]) -> None:
         self.model = model
         self.policy = from_model(model)
+        if self.learns_online:
+            from plants.rewards import REWARDS
+            from .online import OnlineLearner
+            self._online = OnlineLearner(model, self.config, REWARDS[self.env_settings["reward"]], self.case.eps,
+                                         self.env_settings["reward_c"])
         n_obs = 2 * self.plant.ny + (self.plant.nd if self.include_d else 0) + (self._law.n_extra if self._law else 0)
         if self.policy.n_in != n_obs:
             raise ValueError(f"the model's policy takes {self.policy.n_in} inputs, the controller gives {n_obs}")
@@ -143,6 +156,8 @@ class SB3Controller(Controller):
             raise RuntimeError("SB3Controller.prepare() must run before reset()/act()")
         if self._law is not None:
             self._law.reset()
+        if self._online is not None:
+            self._online.start()
 
     def observation(self, m: Measurement) -> np.ndarray:
         """The environment's observation ``⟨y, y_sp[, d]⟩`` (float32) for measurement ``m``."""
@@ -160,8 +175,21 @@ class SB3Controller(Controller):
         if self._law is not None:
             obs = np.concatenate((self.observation(m), self._law.extra(m))).astype(np.float32)
             return self._law.input(m, self.policy(obs))
+        if self._online is not None:
+            self._pending = m
+            return self._u_mid + self._u_half * self._online.act(self.observation(m))
         a = self.policy(self.observation(m))
         return self._u_mid + self._u_half * a if self._normalized else a
+
+    def observe(self, m_next: Measurement, u_applied: np.ndarray) -> None:
+        """Online runs: hand SB3 the next observation and the reward; returns once it has learned."""
+        if self._online is None or self._pending is None:
+            return
+        m = self._pending
+        self._online.observe(m.y, m_next.y, m.y_sp, self.observation(m_next))
+
+    def stats(self) -> dict[str, float]:
+        return {"online_updates": float(self._online.updates)} if self._online is not None else {}
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()
