@@ -380,4 +380,6 @@ def write_figures(run_dir: str | Path) -> list[Path]:
         made.append(robustness_figure(everything, case, fdir / f"{case}_robustness.png"))
         made.append(robustness_figure(everything, case, fdir / f"{case}_gap.png", metric="iae_ratio"))
     made.append(performance_profile_figure(everything, fdir / PERFORMANCE_PROFILES))
+    from .budgets import BUDGETS_FIGURE, budget_figure
+    made.append(budget_figure(load_records(run_dir), fdir / BUDGETS_FIGURE))
     return [p for p in made if p is not None]

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from . import robustness
+from .budgets import budget_lines
 from .check import with_scenario
 from .experiment import load_records, missing_cells, register_known
 from .io import atomic_write_text
@@ -432,6 +433,7 @@ def write_summary(run_dir: str | Path) -> Path:
               "(`perf_counter_ns` around `act`, first 5 calls excluded) during the run, with other cells "
               "running in parallel; `python -m bench perf` measures it alone.", "", tables["cost"]]
     lines += robustness.summary_lines(everything)
+    lines += budget_lines(load_records(run_dir))
     missing, reasons = missing_cells(run_dir)
     errs = {p.stem for p in (run_dir / "errors").glob("*.txt")} if (run_dir / "errors").is_dir() else set()
     failed = [cid for cid in missing if cid in errs]

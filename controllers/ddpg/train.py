@@ -138,7 +138,10 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
     last step), ``"selected_step"`` and ``"selected_val_tail_err_over_eps"`` (the minimum: biased
     low as an estimate; the held-out validation is the unbiased one): the agent ends with the
     networks of that step.  A non-finite score never wins; if every score is non-finite training
-    fails with an error.  ``train_s`` includes the scoring time."""
+    fails with an error.  ``train_s`` includes the scoring time.
+
+    ``budget_curve``: the current actor scored at every :data:`controllers.evaluation.BUDGET_MARKS`
+    step the run reaches (:func:`budget_score`; draws none of the agent's random numbers)."""
     steps = cfg.train_steps if steps is None else steps
     if cfg.select_every and not hasattr(agent.learner, "state_dict"):
         raise ValueError("select_every needs the fast implementation (the reference one has no state_dict)")
@@ -161,6 +164,9 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
     anneal = cfg.noise_sigma_final is not None
     selection: list[dict[str, Any]] = []
     best: tuple[float, int, dict] | None = None   # (score, step, learner state) of the best actor so far
+    from ..evaluation import marks_within
+    marks = set(marks_within(steps))
+    budget: list[dict[str, Any]] = []
     for step in range(1, steps + 1):
         warm = step <= cfg.warmup_steps
         if anneal and not warm:
@@ -192,6 +198,8 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
             v = validate(agent, case, cfg, reward, episodes=cfg.validate_episodes, seed=cfg.validate_seed)
             v["step"] = step
             vals.append(v)
+        if step in marks:
+            budget.append({"step": step, "offset_over_eps": budget_score(agent, case, cfg)})
         if cfg.select_every and step % cfg.select_every == 0 and not warm:
             best = _score_checkpoint(agent, case, cfg, reward, step, selection, best)
         if cfg.max_train_seconds is not None and time.perf_counter() - t0 > cfg.max_train_seconds:
@@ -202,7 +210,7 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         bar.close()
     out = {"train_steps": step, "train_s": time.perf_counter() - t0, "updates": agent.updates,
            "episodes": len(curve), "learning_curve": curve, "validation": vals,
-           "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered}
+           "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered, "budget_curve": budget}
     if cfg.select_every:
         if selection and best is None:
             raise RuntimeError(f"checkpoint selection: every score was non-finite ({selection})")
@@ -214,6 +222,22 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         out.update({"selection": selection, "selected_step": None if best is None else best[1],
                     "selected_val_tail_err_over_eps": None if best is None else best[0]})
     return out
+
+
+def budget_score(agent: DDPGAgent, case, cfg) -> float:
+    """The current deterministic actor (its law included) on the fixed development episodes of
+    :mod:`controllers.evaluation` — the score every learner gets at the same step counts."""
+    from ..evaluation import score_policy
+    pol, sc, law = agent.numpy_policy(), agent.scaling, make_law(case, cfg)
+
+    def act(m):
+        d = m.d if sc.nd else None
+        if law is None:
+            return pol(m.y, m.y_sp, d)
+        u = pol(m.y, m.y_sp, d, law.extra(m))
+        law.record_input(u)
+        return u
+    return score_policy(case, act, law.reset if law is not None else lambda: None)
 
 
 def _score_checkpoint(agent: DDPGAgent, case, cfg, reward: str, step: int, selection: list,

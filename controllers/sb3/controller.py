@@ -120,16 +120,30 @@ class SB3Controller(Controller):
             with cache_lock(cfg.cache_dir, key):
                 got = load_cached(cfg.cache_dir, key, cfg, who)
                 if got is None:
-                    model, record = train_model(self._train_case(), cfg, steps, progress=progress, desc=who)
+                    model, record = train_model(self._train_case(), cfg, steps, progress=progress, desc=who,
+                                                score=self._score)
                     record["saved_to"] = save_cached(cfg.cache_dir, key, model, record)
                 else:
                     model, record = got
         else:
-            model, record = train_model(self._train_case(), cfg, steps, progress=progress, desc=who)
+            model, record = train_model(self._train_case(), cfg, steps, progress=progress, desc=who,
+                                        score=self._score)
         info = {"profile": cfg.profile, "budget_steps": steps, "budget_scale": cfg.budget_scale, "cache_key": key,
                 "deployed": self.train_case_name != self.case.name}
         self._install(model, {**info, **record})
         return self.train_info
+
+    def _score(self, model: Any) -> float:
+        """``model``'s deterministic policy, as ``act`` deploys it, on the fixed development episodes
+        of :mod:`controllers.evaluation` (the training case's)."""
+        from ..evaluation import score_policy
+        policy = self.policy
+        self.policy = from_model(model)
+        try:
+            return score_policy(self._train_case(), self._act_policy,
+                                self._law.reset if self._law is not None else lambda: None)
+        finally:
+            self.policy = policy
 
     def _install(self, model: Any, record: dict[str, Any]) -> None:
         self.model = model
@@ -172,12 +186,16 @@ class SB3Controller(Controller):
         check_measurement(m, self.plant.ny)
         if self.policy is None:
             raise RuntimeError("SB3Controller.prepare() must run before act()")
-        if self._law is not None:
-            obs = np.concatenate((self.observation(m), self._law.extra(m))).astype(np.float32)
-            return self._law.input(m, self.policy(obs))
         if self._online is not None:
             self._pending = m
             return self._u_mid + self._u_half * self._online.act(self.observation(m))
+        return self._act_policy(m)
+
+    def _act_policy(self, m: Measurement) -> np.ndarray:
+        """The deterministic policy's input for ``m`` (through the offset-free law, if any)."""
+        if self._law is not None:
+            obs = np.concatenate((self.observation(m), self._law.extra(m))).astype(np.float32)
+            return self._law.input(m, self.policy(obs))
         a = self.policy(self.observation(m))
         return self._u_mid + self._u_half * a if self._normalized else a
 

@@ -94,13 +94,15 @@ def build_model(cfg: SB3Config, env: Any):
     return model
 
 
-def train_model(case: Any, cfg: SB3Config, steps: int, *, progress: bool = False, desc: str = "sb3"):
+def train_model(case: Any, cfg: SB3Config, steps: int, *, progress: bool = False, desc: str = "sb3",
+                score: Any = None):
     """Train a new model for ``steps`` env steps on ``case``'s training episodes.
 
     Returns ``(model, record)``; the record holds ``train_steps`` (SB3's ``num_timesteps``: PPO
     and A2C round up to whole rollouts), ``train_s``, ``updates``, ``episodes`` and
     ``learning_curve`` (one entry per finished episode: ``episode``, ``step`` at its end,
-    ``return``, ``length``)."""
+    ``return``, ``length``); with ``score`` (``score(model) -> float``, the deterministic policy on
+    the fixed development episodes of :mod:`controllers.evaluation`) also ``budget_curve``."""
     import torch
     from stable_baselines3.common.monitor import Monitor
     env = make_train_env(case, cfg)
@@ -110,13 +112,15 @@ def train_model(case: Any, cfg: SB3Config, steps: int, *, progress: bool = False
     torch.set_num_threads(1)
     try:
         model = build_model(cfg, monitor)
-        callback = _ProgressCallback(steps, desc) if progress else None
+        bar = _ProgressCallback(steps, desc) if progress else None
+        marks = _MarksCallback(score) if score is not None else None
+        callbacks = [c for c in (bar, marks) if c is not None]
         t0 = time.perf_counter()
         c0 = time.process_time()
-        model.learn(total_timesteps=steps, callback=callback)
+        model.learn(total_timesteps=steps, callback=callbacks or None)
         train_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
-        if callback is not None:
-            callback.close()
+        if bar is not None:
+            bar.close()
     finally:
         torch.set_num_threads(threads)
     returns, lengths = monitor.get_episode_rewards(), monitor.get_episode_lengths()
@@ -127,7 +131,31 @@ def train_model(case: Any, cfg: SB3Config, steps: int, *, progress: bool = False
               "train_s": train_s, "train_cpu_s": cpu_s, "steps_per_s": model.num_timesteps / max(train_s, 1e-9),
               "updates": int(getattr(model, "_n_updates", 0)), "episodes": len(curve), "env": settings,
               "changes_from_sb3_defaults": changes_from_sb3_defaults(cfg), "learning_curve": curve}
+    if marks is not None:
+        record["budget_curve"] = marks.curve
     return model, record
+
+
+class _MarksCallback:
+    """Scores the policy at every :data:`controllers.evaluation.BUDGET_MARKS` step the run reaches
+    (the time it takes is inside ``train_s``)."""
+
+    def __new__(cls, score: Any):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        from ..evaluation import BUDGET_MARKS
+
+        class Marks(BaseCallback):
+            def __init__(self) -> None:
+                super().__init__()
+                self.curve: list[dict[str, float]] = []
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps in BUDGET_MARKS:
+                    self.curve.append({"step": int(self.num_timesteps), "offset_over_eps": score(self.model)})
+                return True
+
+        return Marks()
 
 
 class _ProgressCallback:
