@@ -121,7 +121,7 @@ CHECK_SCENARIOS = ("siso/mismatch-gain-1.3", "siso/noise-1", "siso/input-step-0.
                    "hvac/noise-1", "plant_change/change-gain-0.5")
 
 #: cells of controllers outside the nominal suite that the regression check runs too (quick profile)
-CHECK_EXTRA = (("siso", "td3"), ("siso", "td3_residual"))
+CHECK_EXTRA = (("siso", "td3"), ("siso", "td3_residual"), ("siso", "td3_pid_gains"), ("siso", "ddpg_integral"))
 
 PROFILES = {
     "quick": Profile("quick", seeds=1,
