@@ -30,6 +30,15 @@ def _parser() -> argparse.ArgumentParser:
     cases, ctrls = case_names(), controller_names()
     p = Parser(prog="python -m bench", description="DDPG vs MPC vs PID process-control benchmark.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    _add = sub.add_parser
+
+    def add_parser(*args, **kwargs):   # every command takes --plugin (read before parsing: bench/plugins.py)
+        q = _add(*args, **kwargs)
+        q.add_argument("--plugin", action="append", metavar="MODULE",
+                       help="import MODULE first: a module that registers plants, cases or controllers "
+                            "(repeatable; also BENCH_PLUGINS=m1,m2 or the entry-point group drlpc_bench.plugins)")
+        return q
+    sub.add_parser = add_parser
 
     r = sub.add_parser("run", help="run cells (case × controller × seed) into a run folder",
                        description="Run the benchmark, or part of it, into a run folder; resumes: finished "
@@ -469,6 +478,13 @@ COMMANDS = {"scenarios": cmd_scenarios, "run": cmd_run, "plan": cmd_plan, "perf"
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .plugins import PluginError, load_startup
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:   # before the parser: the plug-ins' cases and controllers become choices
+        load_startup(argv)
+    except PluginError as exc:
+        print(f"python -m bench: error: {exc}", file=sys.stderr)
+        return 2
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # --help (0) or an argparse usage error (2, one line already printed)

@@ -579,6 +579,12 @@ def _adopt_unhashed(out: Path) -> dict[str, str]:
     return listed
 
 
+def _plugins(cfg: dict[str, Any]) -> list[str]:
+    """The run's plug-in modules: those recorded before and those loaded now (bench/plugins.py)."""
+    from .plugins import LOADED
+    return list(dict.fromkeys([*(cfg.get("plugins") or []), *LOADED]))
+
+
 def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None, progress: bool,
                 executor: str = "local", address: str | None = None, on_change: str = "refuse") -> dict[str, Any]:
     from .versions import code_version
@@ -603,7 +609,8 @@ def _run_locked(profile: Profile, cells: list[Cell], out: Path, jobs: int | None
     cfg.update(profile=profile.name, profile_description=profile.description, controller_config=profile.config,
                overrides=profile.overrides, split=profile.split, budgets=profile.budget_profile,
                seeds={k: sorted(v) for k, v in seeds.items()},
-               external_controllers=external, python=sys.version.split()[0], platform=platform.platform(),
+               external_controllers=external, plugins=_plugins(cfg), python=sys.version.split()[0],
+               platform=platform.platform(),
                versions=_versions(), code_version=_code_version())
     cfg["code_versions"] = {**(cfg.get("code_versions") or {}),
                             **{ctrl: code_version(ctrl) for ctrl in sorted({c.controller for c in cells})}}

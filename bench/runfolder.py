@@ -198,6 +198,9 @@ def _config_problem(cfg: Any) -> str | None:
     for k, v in (cfg.get("external_controllers") or {}).items():
         if not isinstance(v, str):
             return f"names external controller {k!r} by a {type(v).__name__}, not a string"
+    plugins = cfg.get("plugins", [])
+    if not isinstance(plugins, list) or not all(isinstance(m, str) for m in plugins):
+        return "lists its plug-ins as something other than module names"
     for k, v in (cfg.get("unhashed_records") or {}).items():
         if not isinstance(v, str):
             return "lists an unhashed record without its SHA-256"
@@ -206,7 +209,8 @@ def _config_problem(cfg: Any) -> str | None:
 
 def read_config(out: str | Path) -> dict[str, Any]:
     """The folder's ``config.json``, validated (``RunFolderError`` with one line naming the file:
-    unreadable, not JSON, not a run configuration, or not matching its checksum)."""
+    unreadable, not JSON, not a run configuration, or not matching its checksum), with the run's
+    plug-ins loaded (``RunFolderError`` naming a module that cannot be imported)."""
     path = Path(out) / "config.json"
     try:
         cfg = read_json(path)
@@ -216,6 +220,11 @@ def read_config(out: str | Path) -> dict[str, Any]:
     why = _config_problem(cfg)
     if why is not None:
         raise RunFolderError(f"{path} {why}; not a run configuration of this benchmark")
+    from .plugins import PluginError, load
+    try:   # the run's own cases and controllers (bench/plugins.py)
+        load(cfg.get("plugins") or [], why=f"{Path(out)} was run with ")
+    except PluginError as exc:
+        raise RunFolderError(str(exc)) from None
     return cfg
 
 
