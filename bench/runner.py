@@ -8,6 +8,8 @@ in force at ``t`` with the disturbance readings ``d[t]`` and ``d[t+1]``, and —
 """
 from __future__ import annotations
 
+import collections
+
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -117,20 +119,35 @@ class _Sensors:
             self.rng = np.random.default_rng(list(getattr(case, "noise_seed", ())) or seed)
         self.sy, self.sx, self.sd = (None if v is None or not np.any(v) else np.asarray(v, dtype=float)
                                      for v in (sy, sx, sd))
-        self.noisy = any(v is not None for v in (self.sy, self.sx, self.sd))
+        sensor = getattr(case, "sensor", None)
+        self.delay = int(getattr(sensor, "delay", 0) or 0)
+        self.drift = getattr(sensor, "drift", None)
+        self._late: collections.deque = collections.deque()
+        #: the reading differs from the true output (noise, drift or dead time): the run records the true one
+        self.noisy = any(v is not None for v in (self.sy, self.sx, self.sd)) or self.drift is not None or self.delay > 0
 
     def true_output(self, plant: Any, x: np.ndarray, t: int) -> np.ndarray:
         y = plant.output(x)
         return y if self.dy is None else y + self.dy[t]
 
     def measure(self, plant: Any, x: np.ndarray, y_sp: np.ndarray, d: np.ndarray, t: int) -> Measurement:
+        """The reading at step ``t``: noise and sensor drift on the true values, then the world's
+        dead time (the values read ``delay`` steps ago; the first reading until then); the
+        setpoint is always the current one."""
         y, xm = self.true_output(plant, x, t), x.copy()
+        if self.drift is not None:
+            y = y + self.drift[min(t, len(self.drift) - 1)]
         if self.sy is not None:
             y = y + self.rng.normal(0.0, self.sy, y.shape)
         if self.sx is not None:
             xm = xm + self.rng.normal(0.0, self.sx, xm.shape)
         if self.sd is not None:
             d = d + self.rng.normal(0.0, self.sd, d.shape)
+        if self.delay:
+            self._late.append((y, d, xm))
+            if len(self._late) > self.delay + 1:
+                self._late.popleft()
+            y, d, xm = self._late[0]
         return Measurement(t, y, y_sp, d, xm)
 
 
@@ -148,6 +165,8 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
     sp, dist = case.setpoints, case.d
     sensors = _Sensors(case, seed, measurement_noise)
     du = getattr(case, "input_disturbance", None)
+    actuator = getattr(case, "actuator", None)
+    actuate = None if actuator is None or actuator.ideal else actuator.start()
     changes = dict(case.plants_by_step())
     plant = changes[0]
 
@@ -176,7 +195,9 @@ def run_closed_loop(case: Any, controller: Any, *, seed: int = 0, name: str | No
         u_raw, u_applied, _ = plant.check_action(u)
         Y[t] = sensors.true_output(plant, x, t) if sensors.noisy else m.y
         X[t], U_raw[t], U[t] = x, u_raw, u_applied
-        u_plant = u_applied if du is None else np.clip(u_applied + du[t], plant.u_min, plant.u_max)
+        u_plant = u_applied if actuate is None else actuate(u_applied)
+        if du is not None:
+            u_plant = np.clip(u_plant + du[t], plant.u_min, plant.u_max)
         x = plant.step(x, u_plant, dist[t], dist[t + 1])
         m = sensors.measure(plant, x, sp[min(t + 1, n - 1)], dist[t + 1], t + 1)
         if learns and observe is not None:

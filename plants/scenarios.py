@@ -31,7 +31,23 @@ runs; any level inside the stated range is accepted by name):
                        be held at steady state within the input bounds are flagged (``infeasible``)
 ``change-<p>-<v>``     case 4 only: at t = 3000 s the gain is multiplied by ``v`` (``gain``) or the
                        pole set to ``v`` (``pole``) instead of the gain doubling
+``delay-<k>``          measurement dead time: every measured value (outputs, states, measured
+                       disturbances) reaches the controller ``k`` samples late (1–10; the first
+                       ``k`` samples repeat the initial measurement); setpoints are not delayed
+``sensor-drift-<l>``   the output sensors drift linearly from 0 at t = 0 to ``l·ε`` at the end:
+                       the controller sees the drifted reading, the scored output is the true one
+``actuator-lag-<τ>``   a first-order actuator between command and plant, time constant ``τ``
+                       samples: ``u_p[t] = u_p[t−1] + (1 − e^{−1/τ})·(u[t] − u_p[t−1])``, starting at
+                       the first command
+``rate-limit-<r>``     the actuator moves at most ``r`` × the input span per sample, starting at the
+                       first command
 =====================  ==========================================================================
+
+The sensor and actuator models are public parts of the world (:class:`Sensor`,
+:class:`Actuator`): what the controller sees and what the plant gets.  The oracle
+(``bench/oracle.py``) knows the true plant but not an actuator model: for the actuator families
+its figure is the bound of an ideal actuator — still a lower bound, since every input sequence a
+lagged or rate-limited actuator delivers lies within the bounds.
 """
 from __future__ import annotations
 
@@ -49,8 +65,53 @@ from .cases import Case, PlantChange, segments_from
 from .linear import steady_state_for_output
 from .registry import case_names, make_case
 
-__all__ = ["World", "Family", "FAMILIES", "scenario_names", "make_world", "parse_scenario", "canonical_scenario",
-           "describe_scenario"]
+__all__ = ["World", "Family", "FAMILIES", "Sensor", "Actuator", "scenario_names", "make_world", "parse_scenario",
+           "canonical_scenario", "describe_scenario"]
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """What the controller's sensors add to the true values: ``delay`` samples of dead time on
+    every measured value and an output ``drift`` (``(n_steps + 1, ny)``, added to the reading)."""
+
+    delay: int = 0
+    drift: np.ndarray | None = None
+
+    @property
+    def ideal(self) -> bool:
+        return self.delay == 0 and self.drift is None
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """Between the (clipped) command and the plant: a first-order ``lag`` of time constant ``lag``
+    samples and a ``rate`` limit in input units per sample (None: none); both start at the first
+    command.  :meth:`start` returns a stateful ``apply(u) -> u_plant``."""
+
+    lag: float | None = None
+    rate: np.ndarray | None = None
+
+    @property
+    def ideal(self) -> bool:
+        return self.lag is None and self.rate is None
+
+    def start(self) -> Callable[[np.ndarray], np.ndarray]:
+        alpha = None if self.lag is None else 1.0 - math.exp(-1.0 / self.lag)
+        rate = None if self.rate is None else np.asarray(self.rate, dtype=float)
+        state: list[np.ndarray] = []
+
+        def apply(u: np.ndarray) -> np.ndarray:
+            if not state:
+                state.append(np.array(u, dtype=float))
+                return state[0].copy()
+            prev = state[0]
+            target = np.asarray(u, dtype=float)
+            nxt = prev + alpha * (target - prev) if alpha is not None else target
+            if rate is not None:
+                nxt = prev + np.clip(nxt - prev, -rate, rate)
+            state[0] = nxt
+            return nxt.copy()
+        return apply
 
 
 @dataclass(frozen=True, repr=False)
@@ -63,6 +124,7 @@ class World(Case):
     output_disturbance          (n_steps + 1, ny) added to the plant's output (what is tracked)
     infeasible                  indices of segments whose setpoint the true plant cannot hold at
                                 steady state within the input bounds (at nominal disturbances)
+    sensor, actuator            the sensor and actuator models (ideal by default)
     """
 
     scenario: str = "nominal"
@@ -73,6 +135,8 @@ class World(Case):
     input_disturbance: np.ndarray | None = None
     output_disturbance: np.ndarray | None = None
     infeasible: tuple[int, ...] = ()
+    sensor: Sensor = Sensor()
+    actuator: Actuator = Actuator()
 
 
 @dataclass(frozen=True)
@@ -208,6 +272,41 @@ def _change(case: Case, level: object) -> World:
     return _world(case, "", events=(ev,))
 
 
+def _delay(case: Case, level: object) -> World:
+    k = float(level)  # type: ignore[arg-type]
+    if k != int(k):
+        raise ValueError(f"scenario delay-{k:g}: the dead time is a whole number of samples")
+    return _world(case, "", sensor=Sensor(delay=int(k)))
+
+
+def _sensor_drift(case: Case, level: object) -> World:
+    n = case.n_steps
+    drift = np.linspace(0.0, 1.0, n + 1)[:, None] * float(level) * np.asarray(case.eps, dtype=float)  # type: ignore
+    return _world(case, "", sensor=Sensor(drift=drift))
+
+
+def _actuator_lag(case: Case, level: object) -> World:
+    return _world(case, "", actuator=Actuator(lag=float(level)))  # type: ignore[arg-type]
+
+
+def _rate_limit(case: Case, level: object) -> World:
+    span = np.asarray(case.plant.u_max - case.plant.u_min, dtype=float)
+    return _world(case, "", actuator=Actuator(rate=float(level) * span))  # type: ignore[arg-type]
+
+
+#: the cases every sensor/actuator family applies to: all registered ones (read at call time)
+class _EveryCase(dict):
+    def __init__(self, levels: tuple) -> None:
+        super().__init__()
+        self._levels = levels
+
+    def get(self, key, default=None):   # type: ignore[override]
+        return self._levels
+
+    def __contains__(self, key) -> bool:
+        return True
+
+
 FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("mismatch", "true plant parameter × factor (model error the controllers do not know)",
            {"siso": (("gain", 0.7), ("gain", 1.3), ("pole", 0.75), ("pole", 1.25)),
@@ -232,6 +331,14 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("change", "case 4 with another plant change at t = 3000 s (gain × v, or the pole set to v)",
            {"plant_change": (("gain", 0.5), ("gain", 1.5), ("gain", 3.0), ("pole", 0.8))},
            _change, (0.0, 20.0)),
+    Family("delay", "measurement dead time of level samples on every measured value (setpoints on time)",
+           _EveryCase((1.0, 2.0, 3.0)), _delay, (1.0, 10.0)),
+    Family("sensor-drift", "output sensors drifting linearly to level·ε at the end (true output scored)",
+           _EveryCase((1.0,)), _sensor_drift, (-100.0, 100.0)),
+    Family("actuator-lag", "a first-order actuator with time constant level samples",
+           _EveryCase((2.0,)), _actuator_lag, (0.1, 100.0)),
+    Family("rate-limit", "the actuator moves at most level × the input span per sample",
+           _EveryCase((0.02,)), _rate_limit, (1e-4, 1.0)),
 )}
 
 
@@ -362,6 +469,16 @@ def describe_scenario(name: str) -> str:
                f"({', '.join(f'{v:+g}' for v in span)} {p.input_units[0]})"
     elif family == "output-step":
         what = f"unmeasured output step of {float(level):+g}·ε = {float(level) * eps:+g} {p.output_units[0]}"
+    elif family == "delay":
+        what = f"measurements {float(level):g} sample(s) late ({float(level) * case.dt:g} {p.time_unit})"
+    elif family == "sensor-drift":
+        what = f"output sensors drift to {float(level):+g}·ε = {float(level) * eps:+g} {p.output_units[0]} at the end"
+    elif family == "actuator-lag":
+        what = f"first-order actuator, time constant {float(level):g} samples ({float(level) * case.dt:g} {p.time_unit})"
+    elif family == "rate-limit":
+        span = (p.u_max - p.u_min) * float(level)
+        what = f"actuator rate ≤ {float(level):g} × span per sample ({', '.join(f'{v:g}' for v in span)} " \
+               f"{p.input_units[0]} per {case.dt:g} {p.time_unit})"
     elif family == "setpoints":
         sps, length = _SETPOINTS[case_name][str(level)]
         what = "setpoints " + " → ".join(str(v if len(v) > 1 else v[0]) for v in sps) + f", {length} steps each"

@@ -34,7 +34,9 @@ def _same_except(world: World, nominal: plants.Case, changed: set[str]) -> None:
         if f.name in changed | {"scenario", "noise_seed", "infeasible", "_sample_setpoint", "_sample_x0"}:
             continue
         a, b = getattr(world, f.name), getattr(nominal, f.name, None)
-        if f.name == "plant":
+        if f.name in ("sensor", "actuator"):      # the nominal case has none: an ideal one
+            assert a.ideal, f.name
+        elif f.name == "plant":
             assert a.params == b.params, f.name
         elif isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
             assert (a is None and b is None) or np.array_equal(a, b), f.name
@@ -47,7 +49,8 @@ def _same_except(world: World, nominal: plants.Case, changed: set[str]) -> None:
 
 CHANGES = {"mismatch": {"plant"}, "noise": {"noise_y", "noise_x", "noise_d"}, "input-step": {"input_disturbance"},
            "input-drift": {"input_disturbance"}, "output-step": {"output_disturbance"},
-           "setpoints": {"segments", "d"}, "change": {"events"}}
+           "setpoints": {"segments", "d"}, "change": {"events"}, "delay": {"sensor"}, "sensor-drift": {"sensor"},
+           "actuator-lag": {"actuator"}, "rate-limit": {"actuator"}}
 
 
 @pytest.mark.parametrize("name", GRID)
@@ -199,3 +202,44 @@ def test_domain_randomisation_draws_a_plant_per_training_episode_and_keeps_nomin
         DDPGConfig.for_case(case, profile="standard").training_key("siso", 60_000)
     with pytest.raises(ValueError, match="randomize_gain"):
         controllers.make_controller("ddpg", case, randomize_gain=0.7)
+
+
+def test_sensor_and_actuator_families_apply_to_every_case():
+    from plants import case_names
+    from plants.scenarios import scenario_names
+    for case in case_names():
+        names = scenario_names(case)
+        for fam in ("delay-2", "sensor-drift-1", "actuator-lag-2", "rate-limit-0.02"):
+            assert f"{case}/{fam}" in names
+
+
+def test_dead_time_and_drift_change_the_reading_not_the_scored_output():
+    from bench.runner import _Sensors
+    from plants.scenarios import make_world
+    w = make_world("siso/delay-2", 0)
+    s = _Sensors(w, 0, 0.0)
+    plant = w.plant
+    ys = [plant.output(np.array([v])) for v in (1.0, 2.0, 3.0, 4.0)]
+    read = [s.measure(plant, np.array([v]), np.array([5.0]), w.d[t], t).y for t, v in enumerate((1.0, 2.0, 3.0, 4.0))]
+    assert np.allclose(read[0], ys[0]) and np.allclose(read[1], ys[0]) and np.allclose(read[2], ys[0])
+    assert np.allclose(read[3], ys[1])                          # two samples late
+    assert s.noisy and np.allclose(s.true_output(plant, np.array([4.0]), 3), ys[3])
+    w = make_world("siso/sensor-drift-1", 0)
+    s = _Sensors(w, 0, 0.0)
+    last = w.n_steps
+    m = s.measure(w.plant, np.array([2.0]), np.array([5.0]), w.d[0], last)
+    assert m.y[0] - w.plant.output(np.array([2.0]))[0] == pytest.approx(float(w.eps[0]))
+
+
+def test_actuator_lag_and_rate_limit():
+    from plants.scenarios import make_world
+    lag = make_world("siso/actuator-lag-2", 0).actuator.start()
+    assert lag(np.array([10.0]))[0] == 10.0                     # starts at the first command
+    a = 1.0 - np.exp(-0.5)
+    assert lag(np.array([20.0]))[0] == pytest.approx(10.0 + a * 10.0)
+    rate = make_world("siso/rate-limit-0.02", 0).actuator.start()   # 0.02 × 100 m3/h per sample
+    assert rate(np.array([10.0]))[0] == 10.0
+    assert rate(np.array([50.0]))[0] == pytest.approx(12.0)
+    assert rate(np.array([0.0]))[0] == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="whole number"):
+        make_world("siso/delay-1.5", 0)
