@@ -164,30 +164,16 @@ def _f(plant: Any, x: np.ndarray, u: np.ndarray, d: np.ndarray, dn: np.ndarray) 
 
 
 def affine_model(plant: Any, d_rows: np.ndarray, rng_seed: int = 0, tol: float = 1e-9) -> Affine | None:
-    """The plant's affine form if it has one (``None`` otherwise): Jacobians from CasADi, then
-    ``f`` and ``h`` compared with the affine form at random states, inputs and disturbance rows."""
-    nx, nu = plant.nx, plant.nu
-    rng = np.random.default_rng(rng_seed)
+    """The plant's affine form if it has one (``None`` otherwise): ``plants.linear.is_affine`` on
+    the problem's disturbance rows, then the Jacobians from CasADi at ``x0`` and the mid input."""
+    from plants.linear import is_affine
     d_rows = np.asarray(d_rows, dtype=float).reshape(len(d_rows), plant.nd)
-    u_lo, u_hi = np.asarray(plant.u_min, dtype=float), np.asarray(plant.u_max, dtype=float)
-    x_ref = np.asarray(plant.x0, dtype=float)
-    scale = 1.0 + np.abs(x_ref)
+    if not is_affine(plant, d_rows if len(d_rows) else np.zeros((0, plant.nd)), rng_seed, tol):
+        return None
     d0 = d_rows[0] if len(d_rows) else np.zeros(plant.nd)
-    lm = plant.linearize(x_ref, 0.5 * (u_lo + u_hi), d0)
-    aff = Affine(A=lm.A, B=lm.B, C=lm.C, x_bar=np.zeros(nx), u_bar=np.zeros(nu))
-    for _ in range(6):
-        x = x_ref + scale * rng.uniform(-10.0, 10.0, nx)
-        u = rng.uniform(u_lo, u_hi)
-        k = int(rng.integers(0, max(1, len(d_rows) - 1)))
-        d, dn = (d_rows[k], d_rows[min(k + 1, len(d_rows) - 1)]) if len(d_rows) else (np.zeros(0), np.zeros(0))
-        got = _f(plant, x, u, d, dn)
-        want = aff.A @ x + aff.B @ u + _f(plant, np.zeros(nx), np.zeros(nu), d, dn)
-        if np.any(np.abs(got - want) > tol * (1.0 + np.abs(got))):
-            return None
-        y = plant.output(x)
-        if np.any(np.abs(y - (aff.C @ x + aff.h0(plant))) > tol * (1.0 + np.abs(y))):
-            return None
-    return aff
+    lm = plant.linearize(np.asarray(plant.x0, dtype=float), 0.5 * (np.asarray(plant.u_min, dtype=float)
+                                                                   + np.asarray(plant.u_max, dtype=float)), d0)
+    return Affine(A=lm.A, B=lm.B, C=lm.C, x_bar=np.zeros(plant.nx), u_bar=np.zeros(plant.nu))
 
 
 # --- one window: inputs u[t0 .. t1−1] minimising Σ_{t=t0+1}^{t1} |y_t + dy_t − ref_t| --------------

@@ -40,15 +40,15 @@ def make_controller(name: str, case: Any, **config: Any) -> Controller:
     :class:`plants.Case` or a case name).
 
     ``config`` overrides fields of the controller's configuration dataclass (after the entry's own
-    options, e.g. ``variant="pretrained"``); an unknown field raises ``ValueError`` naming the
-    allowed ones.  A config class with a ``for_case(case, **options)`` classmethod resolves its
+    options, e.g. ``variant="pretrained"``, and those the case declares for this name,
+    ``Case.controller_options``); an unknown field raises ``ValueError`` naming the allowed ones.  A config class with a ``for_case(case, **options)`` classmethod resolves its
     per-case defaults there (DDPG's profiles); otherwise it is called with the options."""
     e = resolve(name)
     cls = e.cls()
     if isinstance(case, str):
         import plants
         case = plants.make_case(case)
-    options = {**e.options, **config}
+    options = {**e.options, **(getattr(case, "controller_options", None) or {}).get(e.name, {}), **config}
     cfg_cls = getattr(cls, "config_class", None)
     if cfg_cls is None:
         if options:

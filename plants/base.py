@@ -24,7 +24,7 @@ import numpy as np
 
 from .linear import LinearModel
 
-__all__ = ["Plant", "fmax", "vec", "is_symbolic"]
+__all__ = ["Plant", "fmax", "fmin", "exp", "log", "sqrt", "vec", "is_symbolic", "rk4"]
 
 
 def is_symbolic(*values: Any) -> bool:
@@ -37,6 +37,53 @@ def fmax(a: Any, b: Any) -> Any:
     if is_symbolic(a, b):
         return ca.fmax(a, b)
     return np.maximum(a, b)
+
+
+def fmin(a: Any, b: Any) -> Any:
+    """Element-wise minimum for floats, numpy arrays and CasADi symbols."""
+    if is_symbolic(a, b):
+        return ca.fmin(a, b)
+    return np.minimum(a, b)
+
+
+def exp(a: Any) -> Any:
+    """``e^a`` for floats, numpy arrays and CasADi symbols (Arrhenius terms, …)."""
+    return ca.exp(a) if is_symbolic(a) else np.exp(a)
+
+
+def log(a: Any) -> Any:
+    """Natural logarithm for floats, numpy arrays and CasADi symbols."""
+    return ca.log(a) if is_symbolic(a) else np.log(a)
+
+
+def sqrt(a: Any) -> Any:
+    """Square root for floats, numpy arrays and CasADi symbols."""
+    return ca.sqrt(a) if is_symbolic(a) else np.sqrt(a)
+
+
+def rk4(fc: Any, x: Any, u: Any, d: Any, dt: float, substeps: int = 1) -> Any:
+    """One sample of a continuous-time model ``dx/dt = fc(x, u, d)`` by ``substeps`` fixed steps
+    of the classical Runge–Kutta scheme (order 4), ``u`` and ``d`` held over the sample.  Written
+    in plain arithmetic, so a plant's ``f`` returning ``rk4(self.fc, x, u, d, self.dt)`` runs on
+    numpy and on CasADi symbols alike (the MPCs, the linearisation and the oracle see the same
+    discrete map as the simulation)::
+
+        def fc(self, x, u, d=None):            # dx/dt, with vec/exp/fmax from plants.base
+            return vec(-self.params["k"] * exp(-self.params["E"] / x[1]) * x[0] + u[0], ...)
+
+        def f(self, x, u, d=None, d_next=None):
+            return rk4(self.fc, x, u, d, self.dt, substeps=4)
+    """
+    if substeps < 1:
+        raise ValueError(f"substeps must be ≥ 1, got {substeps!r}")
+    h = float(dt) / int(substeps)
+    for _ in range(int(substeps)):
+        k1 = fc(x, u, d)
+        k2 = fc(x + 0.5 * h * k1, u, d)
+        k3 = fc(x + 0.5 * h * k2, u, d)
+        k4 = fc(x + h * k3, u, d)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
 
 
 def vec(*items: Any) -> Any:
@@ -218,6 +265,39 @@ class Plant:
                 return x
             x = x + np.linalg.solve(eye - np.array(A, dtype=float), r)
         raise RuntimeError(f"{self.name}: no steady state after {max_iter} Newton steps for u={u}, d={d}")
+
+    def steady_states(self, u: np.ndarray, d: np.ndarray | None = None, *, starts: Sequence[np.ndarray] = (),
+                      n_starts: int = 24, seed: int = 0, tol: float = 1e-10, max_iter: int = 50) -> list[np.ndarray]:
+        """Every steady state ``x = f(x, u, d)`` that Newton's method reaches from ``x0``, the given
+        ``starts`` and ``n_starts`` random points (each state × U[0, 2] of ``x0``'s, or U[−1, 1]
+        where it is 0; ``numpy.random.default_rng(seed)``), distinct to 1e−6 relative, in the order
+        found.  A nonlinear plant can have several (a CSTR has three for some coolant
+        temperatures); :meth:`steady_state` returns the one reached from ``x0`` only."""
+        u = np.asarray(u, dtype=float).reshape(self.nu)
+        d = np.asarray(self._d(d), dtype=float).reshape(self.nd)
+        x0 = np.array(self.x0, dtype=float)
+        rng = np.random.default_rng(seed)
+        scale = np.where(x0 != 0.0, np.abs(x0), 1.0)
+        guesses = [x0, *(np.asarray(s, dtype=float).reshape(self.nx) for s in starts)]
+        guesses += [np.where(x0 != 0.0, x0 * rng.uniform(0.0, 2.0, self.nx), rng.uniform(-1.0, 1.0, self.nx))
+                    for _ in range(int(n_starts))]
+        eye, found = np.eye(self.nx), []
+        for x in guesses:
+            x = x.copy()
+            for _ in range(max_iter):
+                A, _, _, _, fx = self._jacobians(x, u, d)
+                r = np.array(fx, dtype=float).reshape(self.nx) - x
+                if not np.all(np.isfinite(r)):
+                    break
+                if np.max(np.abs(r)) < tol:
+                    if not any(np.all(np.abs(x - y) <= 1e-6 * np.maximum(scale, np.abs(y))) for y in found):
+                        found.append(x)
+                    break
+                try:
+                    x = x + np.linalg.solve(eye - np.array(A, dtype=float), r)
+                except np.linalg.LinAlgError:
+                    break
+        return found
 
     # --- CasADi ---
     def casadi_function(self) -> ca.Function:

@@ -8,7 +8,7 @@ instead (paper §4, §8.1).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -75,6 +75,10 @@ class Case:
                       (the reproduction report's rows); None for cases the paper does not have
       pretrain_case   a case on the same nominal plant whose training episodes an online learner
                       may be pretrained on before the run (plant_change: ``siso``); None: none
+      controller_options  per registered controller name, configuration the case declares for it
+                      (e.g. ``{"lmpc": {"op_setpoint": (0.5,)}}``: where the MPC is designed);
+                      ``controllers.make_controller`` applies them under the caller's own options
+                      and the cell records the resulting configuration
     """
 
     name: str
@@ -91,6 +95,7 @@ class Case:
     description: str = ""
     pretrain_case: str | None = None
     paper: tuple[str, str] | None = None
+    controller_options: dict[str, dict[str, Any]] = field(default_factory=dict, compare=False)
     _sample_setpoint: Callable[[np.random.Generator], np.ndarray] | None = field(default=None, compare=False)
     _sample_x0: Callable[[np.random.Generator, np.ndarray], np.ndarray] | None = field(default=None, compare=False)
 

@@ -12,7 +12,7 @@ import scipy.optimize
 if TYPE_CHECKING:  # pragma: no cover
     from .base import Plant
 
-__all__ = ["LinearModel", "static_gains", "steady_state_for_output"]
+__all__ = ["LinearModel", "static_gains", "steady_state_for_output", "is_affine"]
 
 
 @dataclass(frozen=True)
@@ -83,3 +83,38 @@ def steady_state_for_output(plant: "Plant", y_target: np.ndarray,
         G0, _ = static_gains(plant.linearize(x, u_op, dd))
         u_op = u_op + np.linalg.solve(G0, r)
     return plant.steady_state(u_op, dd), u_op
+
+
+def is_affine(plant: "Plant", d_rows: np.ndarray | None = None, rng_seed: int = 0, tol: float = 1e-9) -> bool:
+    """Whether ``f`` and ``h`` are affine in ``(x, u)``: the linearisation at ``x0`` and the mid
+    input compared with ``f``/``h`` at six random states (``x0 ± 10·(1 + |x0|)``), inputs within the
+    bounds and disturbance rows of ``d_rows`` (default the nominal disturbance), to ``tol``
+    relative.  The linear plants pass (their linearisation is exact anywhere); a plant with any
+    nonlinearity in the sampled region does not."""
+    nx, nu = plant.nx, plant.nu
+    rng = np.random.default_rng(rng_seed)
+    rows = (np.zeros((0, 0)) if plant.nd == 0 else
+            np.asarray(plant.d_nominal if d_rows is None else d_rows, dtype=float).reshape(-1, plant.nd))
+    u_lo, u_hi = np.asarray(plant.u_min, dtype=float), np.asarray(plant.u_max, dtype=float)
+    x_ref = np.asarray(plant.x0, dtype=float)
+    scale = 1.0 + np.abs(x_ref)
+    d0 = rows[0] if len(rows) else np.zeros(plant.nd)
+    lm = plant.linearize(x_ref, 0.5 * (u_lo + u_hi), d0)
+
+    def f(x, u, d, dn):
+        return np.asarray(plant.f(x, u, d, dn), dtype=float).reshape(nx)
+    h0 = plant.output(np.zeros(nx))
+    for _ in range(6):
+        x = x_ref + scale * rng.uniform(-10.0, 10.0, nx)
+        u = rng.uniform(u_lo, u_hi)
+        k = int(rng.integers(0, max(1, len(rows) - 1)))
+        d, dn = (rows[k], rows[min(k + 1, len(rows) - 1)]) if len(rows) else (np.zeros(0), np.zeros(0))
+        got = f(x, u, d, dn)
+        want = lm.A @ x + lm.B @ u + f(np.zeros(nx), np.zeros(nu), d, dn)
+        if np.any(np.abs(got - want) > tol * (1.0 + np.abs(got))):
+            return False
+        y = plant.output(x)
+        if np.any(np.abs(y - (lm.C @ x + h0)) > tol * (1.0 + np.abs(y))):
+            return False
+    return True
+

@@ -42,10 +42,12 @@ class MPCConfig:
                     (Φ = (1 − α)·I)
     estimator_gain  α for ``estimator="first_order"`` (0.3); unused otherwise
     op_setpoint     where a nonlinear plant is linearised (lmpc model; weights, terminal cost and
-                    robustness rule of both): None = the case's initial state x0 (a steady state:
-                    for hvac u = 200 at nominal d, SPEC §2) with the input that holds it; else the
-                    steady state at nominal d whose output is this setpoint.  Linear plants: exact
-                    anywhere (the origin is used)
+                    robustness rule of both): None = the steady state at nominal d whose output is
+                    the initial state's (x0 is one for the built-in cases: for hvac u = 200, SPEC
+                    §2), or — a case that does not start at steady state — the first setpoint's;
+                    else the steady state at nominal d whose output is this setpoint (a case
+                    declares it in ``Case.controller_options``).  Linear plants: exact anywhere
+                    (the origin is used)
     bound_tol       a solver's answer may exceed an input bound by its feasibility tolerance; up to
                     ``bound_tol · u_span`` it is clipped into the bounds (so raw outputs never
                     violate them), beyond it the solve counts as failed (1e-6 ≫ the solvers'

@@ -44,7 +44,7 @@ import numpy as np
 import scipy.linalg
 
 from plants.base import Plant
-from plants.linear import LinearModel, static_gains
+from plants.linear import LinearModel, is_affine, static_gains
 
 from .config import MPCConfig
 from .target import SteadyStateTarget
@@ -189,21 +189,31 @@ def robustly_stable(A: np.ndarray, B: np.ndarray, C: np.ndarray, H: np.ndarray, 
 
 def design_point(case: Any, op_setpoint: tuple[float, ...] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(x_op, u_op, d_op)`` of the case's nominal plant, the operating point of the MPC design
-    (linearisation, weights, terminal cost, robustness rule): see ``MPCConfig.op_setpoint``."""
+    (linearisation, weights, terminal cost, robustness rule): see ``MPCConfig.op_setpoint``.
+    Without one: the steady state whose output is the start state's (the built-in cases start at
+    steady state), else the one of the first setpoint; ``ValueError`` in one line if neither
+    exists inside the input bounds."""
     plant: Plant = case.plant
     d_op = np.asarray(plant.d_nominal, dtype=float).reshape(plant.nd)
-    if plant.nd == 0 and op_setpoint is None:
-        # linear plants of this benchmark: the linearisation is exact anywhere; use the origin
+    if plant.nd == 0 and op_setpoint is None and is_affine(plant):
+        # a linear plant: the linearisation is exact anywhere; use the origin when it is a steady state
         lm = plant.linearize(np.zeros(plant.nx), np.zeros(plant.nu), d_op)
         if np.allclose(lm.f_op, 0.0):
             return np.zeros(plant.nx), np.zeros(plant.nu), d_op
-    r = np.asarray(plant.output(np.asarray(case.x0, dtype=float)) if op_setpoint is None else op_setpoint, dtype=float)
     guess = plant.linearize(np.asarray(case.x0, dtype=float), 0.5 * (plant.u_min + plant.u_max), d_op)
     target = SteadyStateTarget.nonlinear(plant, guess)
-    x_op, u_op, ok = target.solve(r, d_op, np.zeros(plant.nx))
-    if not ok:
-        raise ValueError(f"no steady state of {plant.name} with output {r.tolist()} inside the input bounds")
-    return x_op, u_op, d_op
+    if op_setpoint is not None:
+        tries = [("op_setpoint", np.asarray(op_setpoint, dtype=float))]
+    else:   # the start state's output (a steady start: the built-in cases), else the first setpoint
+        tries = [("the start state's output", np.asarray(plant.output(np.asarray(case.x0, dtype=float)), dtype=float)),
+                 ("the first setpoint", np.asarray(case.segments[0].setpoint, dtype=float))]
+    for _, r in tries:
+        x_op, u_op, ok = target.solve(r, d_op, np.zeros(plant.nx))
+        if ok:
+            return x_op, u_op, d_op
+    what = " or ".join(f"{name} {np.round(r, 6).tolist()}" for name, r in tries)
+    raise ValueError(f"no steady state of {plant.name} inside the input bounds with {what}; declare an operating "
+                     "point: Case.controller_options = {'lmpc': {'op_setpoint': (...)}, 'nmpc': {...}}")
 
 
 def active_input_range(plant: Plant, model: LinearModel, iterations: int = 60,
