@@ -10,7 +10,11 @@ nominal case and its own tuning/training data — so nothing a controller can re
 stressed plant.
 
 Families (levels: the documented grid that ``python -m bench scenarios`` lists and the stress suite
-runs; any level inside the stated range is accepted by name):
+runs; any level inside the stated range is accepted by name).  A case the tables below do not name
+(a plug-in's) gets a grid derived from what it declares: mismatch of its plant's ``gain_params``
+and ``time_params`` groups × 0.8 and × 1.2, noise 0.5/1/2·ε, input steps ±0.05 × span, an input
+drift to 0.1 × span, an output step of 10ε, every sensor/actuator family, and — when it has plant
+changes — the change family at gain × 0.5 and × 1.5:
 
 =====================  ==========================================================================
 ``mismatch-<p>-<f>``   true plant parameter ``p`` multiplied by ``f`` (paper machine: ``gain``,
@@ -142,13 +146,22 @@ class World(Case):
 @dataclass(frozen=True)
 class Family:
     """A parametrised family: ``build(case, level) -> World``; ``levels`` per case name (the
-    grid); ``valid`` the accepted range of a numeric level (None: named levels only)."""
+    grid); ``default(case) -> levels`` for a case the table does not name (a plug-in's: derived
+    from what its plant and case declare; None: no levels); ``valid`` the accepted range of a
+    numeric level (None: named levels only)."""
 
     name: str
     description: str
     levels: dict[str, tuple]
     build: Callable[[Case, object], World]
     valid: tuple[float, float] | None = None
+    default: Callable[[Case], tuple] | None = None
+
+    def levels_for(self, case: str) -> tuple:
+        """The grid of ``case``: the table's entry, else ``default`` of the case."""
+        if case in self.levels:
+            return tuple(self.levels[case])
+        return tuple(self.default(make_case(case))) if self.default is not None else ()
 
 
 def _world(case: Case, scenario: str, **changes) -> World:
@@ -187,10 +200,22 @@ _MISMATCH = {
 }
 
 
+def _mismatch_table(plant) -> dict[str, tuple[str, ...]]:
+    """The mismatch parameters of a plant: the table's, else the groups the plant declares
+    (``gain``: its ``gain_params``, ``time``: its ``time_params``)."""
+    if plant.name in _MISMATCH:
+        return _MISMATCH[plant.name]
+    return {k: v for k, v in (("gain", tuple(plant.gain_params)), ("time", tuple(plant.time_params))) if v}
+
+
+def _mismatch_default(case: Case) -> tuple:
+    return tuple((p, f) for p in _mismatch_table(case.plant) for f in (0.8, 1.2))
+
+
 def _mismatch(case: Case, level: object) -> World:
     param, factor = level  # type: ignore[misc]
     plant = case.plant
-    table = _MISMATCH.get(plant.name, {})
+    table = _mismatch_table(plant)
     if param not in table:
         raise ValueError(f"scenario mismatch-{param}: plant {plant.name!r} has no mismatch parameter {param!r}; "
                          f"allowed: {sorted(table)}")
@@ -294,51 +319,38 @@ def _rate_limit(case: Case, level: object) -> World:
     return _world(case, "", actuator=Actuator(rate=float(level) * span))  # type: ignore[arg-type]
 
 
-#: the cases every sensor/actuator family applies to: all registered ones (read at call time)
-class _EveryCase(dict):
-    def __init__(self, levels: tuple) -> None:
-        super().__init__()
-        self._levels = levels
-
-    def get(self, key, default=None):   # type: ignore[override]
-        return self._levels
-
-    def __contains__(self, key) -> bool:
-        return True
-
-
 FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("mismatch", "true plant parameter × factor (model error the controllers do not know)",
            {"siso": (("gain", 0.7), ("gain", 1.3), ("pole", 0.75), ("pole", 1.25)),
             "mimo": (("gain", 0.8), ("gain", 1.2), ("tau", 0.7), ("tau", 1.5), ("k11", 0.98), ("k11", 1.02)),
             "hvac": (("valve", 0.8), ("valve", 1.25), ("ua", 0.8), ("ua", 1.25)),
             "plant_change": (("gain", 0.7), ("gain", 1.3))},
-           _mismatch, (0.05, 20.0)),
+           _mismatch, (0.05, 20.0), _mismatch_default),
     Family("noise", "Gaussian sensor noise, std level·ε on outputs and measured states",
            {"siso": (0.5, 1.0, 2.0), "mimo": (0.5, 1.0, 2.0), "hvac": (0.5, 1.0, 2.0), "plant_change": (1.0,)},
-           _noise, (0.0, 50.0)),
+           _noise, (0.0, 50.0), lambda c: (0.5, 1.0, 2.0)),
     Family("input-step", "unmeasured input step of level × the input span, half-way through segment 2",
-           {"siso": (0.05, -0.05), "mimo": (0.05,), "hvac": (-0.05,)},
-           lambda c, lv: _input_disturbance(c, lv, drift=False), (-1.0, 1.0)),
+           {"siso": (0.05, -0.05), "mimo": (0.05,), "hvac": (-0.05,), "plant_change": ()},
+           lambda c, lv: _input_disturbance(c, lv, drift=False), (-1.0, 1.0), lambda c: (0.05, -0.05)),
     Family("input-drift", "unmeasured input drift rising to level × the input span at the end",
-           {"siso": (0.1,), "mimo": (0.05,), "hvac": (0.1,)},
-           lambda c, lv: _input_disturbance(c, lv, drift=True), (-1.0, 1.0)),
+           {"siso": (0.1,), "mimo": (0.05,), "hvac": (0.1,), "plant_change": ()},
+           lambda c, lv: _input_disturbance(c, lv, drift=True), (-1.0, 1.0), lambda c: (0.1,)),
     Family("output-step", "unmeasured output step of level·ε, half-way through segment 2",
-           {"siso": (10.0,), "mimo": (4.0,), "hvac": (10.0,)},
-           _output_step, (-1000.0, 1000.0)),
+           {"siso": (10.0,), "mimo": (4.0,), "hvac": (10.0,), "plant_change": ()},
+           _output_step, (-1000.0, 1000.0), lambda c: (10.0,)),
     Family("setpoints", "another setpoint schedule over the operating range (infeasible segments flagged)",
            {k: tuple(v) for k, v in _SETPOINTS.items()}, _setpoints, None),
     Family("change", "case 4 with another plant change at t = 3000 s (gain × v, or the pole set to v)",
            {"plant_change": (("gain", 0.5), ("gain", 1.5), ("gain", 3.0), ("pole", 0.8))},
-           _change, (0.0, 20.0)),
+           _change, (0.0, 20.0), lambda c: (("gain", 0.5), ("gain", 1.5)) if c.events else ()),
     Family("delay", "measurement dead time of level samples on every measured value (setpoints on time)",
-           _EveryCase((1.0, 2.0, 3.0)), _delay, (1.0, 10.0)),
+           {}, _delay, (1.0, 10.0), lambda c: (1.0, 2.0, 3.0)),
     Family("sensor-drift", "output sensors drifting linearly to level·ε at the end (true output scored)",
-           _EveryCase((1.0,)), _sensor_drift, (-100.0, 100.0)),
+           {}, _sensor_drift, (-100.0, 100.0), lambda c: (1.0,)),
     Family("actuator-lag", "a first-order actuator with time constant level samples",
-           _EveryCase((2.0,)), _actuator_lag, (0.1, 100.0)),
+           {}, _actuator_lag, (0.1, 100.0), lambda c: (2.0,)),
     Family("rate-limit", "the actuator moves at most level × the input span per sample",
-           _EveryCase((0.02,)), _rate_limit, (1e-4, 1.0)),
+           {}, _rate_limit, (1e-4, 1.0), lambda c: (0.02,)),
 )}
 
 
@@ -380,7 +392,7 @@ def scenario_names(case: str | None = None, include_nominal: bool = True) -> lis
         if include_nominal:
             out.append(f"{c}/nominal")
         for fam in FAMILIES.values():
-            out += [f"{c}/{fam.name}-{_level_text(lv)}" for lv in fam.levels.get(c, ())]
+            out += [f"{c}/{fam.name}-{_level_text(lv)}" for lv in fam.levels_for(c)]
     return out
 
 
@@ -460,7 +472,7 @@ def describe_scenario(name: str) -> str:
     p = case.plant
     if family == "mismatch":
         param, factor = level  # type: ignore[misc]
-        what = f"true plant: {param} × {factor:g} ({', '.join(_MISMATCH.get(p.name, {}).get(param, ()))})"
+        what = f"true plant: {param} × {factor:g} ({', '.join(_mismatch_table(p).get(param, ()))})"
     elif family == "noise":
         what = f"sensor noise std {float(level):g}·ε = {float(level) * eps:g} on outputs and measured states"
     elif family in ("input-step", "input-drift"):

@@ -47,6 +47,12 @@ def test_a_plugin_case_runs_is_recorded_and_is_missed_in_one_line(plugin_dir, tm
     assert set(df.case) == {"plug_toy"} and set(df.controller) == {"pid", "lmpc"}
     import json
     assert json.loads((out / "config.json").read_text())["plugins"] == ["my_plug"]
+    # its stress grid is derived from what the plant declares
+    from plants.scenarios import make_world, scenario_names
+    grid = scenario_names("plug_toy", include_nominal=False)
+    assert {"plug_toy/mismatch-gain-0.8", "plug_toy/mismatch-gain-1.2", "plug_toy/noise-1", "plug_toy/delay-2",
+            "plug_toy/input-step-0.05", "plug_toy/rate-limit-0.02"} <= set(grid)
+    assert make_world("plug_toy/mismatch-gain-1.2", 0).plant.params["b"] == pytest.approx(0.024)
     # a fresh process without the module on its path: one line naming it, exit 2
     env = {k: v for k, v in os.environ.items() if k != plugins.ENV}
     env["PYTHONPATH"] = str(ROOT)
