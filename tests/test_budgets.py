@@ -62,3 +62,14 @@ def test_the_table_and_figure_read_the_records(tmp_path):
     assert "| ddpg | 5,000 | 9.00 [9.00–9.00] (n=1) | — |" in text
     assert budget_figure(recs, tmp_path / "b.png").stat().st_size > 1000
     assert budget_lines([]) == []
+
+
+def test_where_a_learner_took_its_budget_from_is_recorded():
+    from controllers.sb3 import SB3Config
+    cfg = SB3Config(algo="TD3", profile="standard")
+    assert cfg.budget_source("siso") == "BUDGETS['standard']['siso']"
+    assert "'*'" in cfg.budget_source("a_plugin_case") and "not listed" in cfg.budget_source("a_plugin_case")
+    assert SB3Config(algo="TD3", train_steps=5).budget_source("siso") == "train_steps"
+    ddpg = make_controller("ddpg", make_case("mimo", seed=0), profile="standard")
+    assert ddpg._case_profile() == "CASE_PROFILES['standard']['mimo']"
+    assert "no entry" in make_controller("ddpg", make_case("siso", seed=0), profile="paper")._case_profile()

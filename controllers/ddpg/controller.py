@@ -118,6 +118,7 @@ class DDPGController(Controller):
                                 "precision": cfg.precision}
         if self.precision_fallback:
             info["precision_fallback"] = self.precision_fallback
+        info["case_profile"] = self._case_profile()
         steps = cfg.pretrain_steps if (self.online and cfg.pretrain_steps is not None) else cfg.train_steps
         train_case = self._train_case_name()
         cached = cache_key = None
@@ -172,6 +173,16 @@ class DDPGController(Controller):
         self.train_info = {**info, **result}
         self.agent = agent
         return self.train_info
+
+    def _case_profile(self) -> str:
+        """Which per-case entry of the profile configured the agent (recorded in the cell: a case
+        the profile does not list gets the profile's defaults)."""
+        from .config import CASE_PROFILES, PROFILE_ALIASES
+        table = PROFILE_ALIASES.get(self.config.profile, self.config.profile)
+        name = self.case.name
+        if name in CASE_PROFILES.get(table, {}):
+            return f"CASE_PROFILES[{table!r}][{name!r}]"
+        return f"the {table!r} profile's defaults (no entry for case {name!r} in CASE_PROFILES[{table!r}])"
 
     def _load(self, agent: DDPGAgent, path: str, train_case: str, key: dict | None = None) -> dict[str, Any]:
         """Validate and load a checkpoint into ``agent`` (``ValueError`` with the reason); ``key``:

@@ -235,6 +235,15 @@ class SB3Config:
         base = self.train_steps if self.train_steps is not None else table.get(case, table["*"])
         return max(1, int(round(base * self.budget_scale)))
 
+    def budget_source(self, case: str) -> str:
+        """Where :meth:`steps_for` took the budget from (recorded with the model)."""
+        profile = PROFILE_ALIASES.get(self.profile, self.profile)
+        if self.train_steps is not None:
+            return "train_steps"
+        if case in BUDGETS[profile]:
+            return f"BUDGETS[{profile!r}][{case!r}]"
+        return f"BUDGETS[{profile!r}]['*'] (case {case!r} is not listed)"
+
     def policy_kwargs(self) -> dict[str, Any]:
         arch = list(self.net_arch)
         return {"net_arch": arch if self.off_policy else {"pi": arch, "vf": list(arch)}}

@@ -129,7 +129,7 @@ class SB3Controller(Controller):
             model, record = train_model(self._train_case(), cfg, steps, progress=progress, desc=who,
                                         score=self._score)
         info = {"profile": cfg.profile, "budget_steps": steps, "budget_scale": cfg.budget_scale, "cache_key": key,
-                "deployed": self.train_case_name != self.case.name}
+                "budget_from": cfg.budget_source(self.train_case_name), "deployed": self.train_case_name != self.case.name}
         self._install(model, {**info, **record})
         return self.train_info
 
