@@ -1,4 +1,4 @@
-"""The shape of the code (DESIGN.md): plants → controllers → bench, no import cycles, controller
+"""The shape of the code (docs/DESIGN.md, "Rooms, one direction"): plants → controllers → bench, no import cycles, controller
 families that never import each other, a bench that sees only the controllers' registry and
 public base class."""
 from __future__ import annotations
