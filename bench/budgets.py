@@ -3,7 +3,9 @@
 
 Pure functions of the run folder's cell records: per case, learner and mark the mean offset/ε over
 the seeds whose training reached the mark, with the seeds' min–max.  A learner deployed from
-another case (plant_change's siso agents) is shown under the case it trained on."""
+another case (plant_change's siso agents) is shown under the case it trained on.  The episodes
+the curves were scored on are what the records say (``budget_protocol``).  The figure:
+``bench.figures.budget_figure``."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -15,7 +17,7 @@ import pandas as pd
 from .formatting import fmt
 from .profiles import case_names, controller_names, ordered
 
-__all__ = ["budget_frame", "budget_table", "budget_lines", "budget_figure", "BUDGETS_FIGURE"]
+__all__ = ["budget_frame", "budget_table", "budget_lines", "budget_protocol", "BUDGETS_FIGURE"]
 
 BUDGETS_FIGURE = "budgets.png"
 
@@ -54,53 +56,30 @@ def budget_table(frame: pd.DataFrame, case: str) -> str:
     return "\n".join(lines)
 
 
+def budget_protocol(records: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The scoring protocol a record with a budget curve names (the first found)."""
+    for r in records:
+        p = (r.get("prepare") or {}).get("budget_protocol")
+        if isinstance(p, dict) and {"episodes", "seed", "tail"} <= set(p):
+            return p
+    return None
+
+
 def budget_lines(records: list[dict[str, Any]], figures: str = "figures") -> list[str]:
     """The summary's section (empty when no record has a curve)."""
     frame = budget_frame(records)
     if frame.empty:
         return []
-    from controllers.evaluation import EPISODES, SEED, TAIL
+    proto = budget_protocol(records)
+    how = (f"the same {proto['episodes']} fixed development episodes (the case's training sampler, seed "
+           f"{proto['seed']}, nominal plant, full length): mean |e|/ε over each episode's last "
+           f"{float(proto['tail']):.0%}" if proto else "the same fixed development episodes")
     out = ["## Learners at equal environment steps", "",
-           f"Each learner's deterministic policy, scored while it trained on the same {EPISODES} fixed "
-           f"development episodes (the case's training sampler, seed {SEED}, nominal plant, full length): "
-           f"mean |e|/ε over each episode's last {TAIL:.0%}, mean over seeds [min–max]. A learner is "
+           f"Each learner's deterministic policy, scored while it trained on {how}, mean over seeds "
+           "[min–max]. A learner is "
            "scored only at the marks its budget reaches (—: not trained that long), so a row's last "
            "column is its budget; compare rows column by column.", ""]
     for case in ordered(frame.case.unique(), case_names()):
         out += [f"**{case}**", "", budget_table(frame, case), ""]
     out += [f"![offset at equal environment steps]({figures}/{BUDGETS_FIGURE})", ""]
     return out
-
-
-def budget_figure(records: list[dict[str, Any]], out: Path) -> Path | None:
-    """Per case, offset/ε on the development episodes against environment steps (log–log), one
-    line per learner (mean over seeds, min–max band)."""
-    frame = budget_frame(records)
-    if frame.empty:
-        return None
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .figures import _save
-    from .profiles import label_color
-    cases = ordered(frame.case.unique(), case_names())
-    fig, axes = plt.subplots(1, len(cases), figsize=(4.4 * len(cases), 3.6), squeeze=False)
-    for ax, case in zip(axes[0], cases):
-        f = frame[frame.case == case]
-        for ctrl in ordered(f.controller.unique(), controller_names()):
-            g = f[f.controller == ctrl].groupby("step").offset_over_eps
-            x = np.array(sorted(f[f.controller == ctrl].step.unique()))
-            label, color = label_color(ctrl)
-            mean, lo, hi = g.mean().reindex(x), g.min().reindex(x), g.max().reindex(x)
-            ax.plot(x, mean, "o-", color=color, label=label, ms=3)
-            ax.fill_between(x, lo, hi, color=color, alpha=0.15)
-        ax.axhline(1.0, color="k", lw=0.6, ls="--")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_title(case)
-        ax.set_xlabel("environment steps of training")
-        ax.set_ylabel("offset/ε on the development episodes")
-        ax.legend(fontsize=7)
-    fig.suptitle("Learners at equal environment steps (dashed: ε; bands: min–max over seeds)")
-    return _save(fig, out)

@@ -380,6 +380,35 @@ def write_figures(run_dir: str | Path) -> list[Path]:
         made.append(robustness_figure(everything, case, fdir / f"{case}_robustness.png"))
         made.append(robustness_figure(everything, case, fdir / f"{case}_gap.png", metric="iae_ratio"))
     made.append(performance_profile_figure(everything, fdir / PERFORMANCE_PROFILES))
-    from .budgets import BUDGETS_FIGURE, budget_figure
+    from .budgets import BUDGETS_FIGURE
     made.append(budget_figure(load_records(run_dir), fdir / BUDGETS_FIGURE))
     return [p for p in made if p is not None]
+
+
+def budget_figure(records: list[dict[str, Any]], out: Path) -> Path | None:
+    """Per case, offset/ε on the development episodes against environment steps (log–log), one
+    line per learner (mean over seeds, min–max band)."""
+    from .budgets import budget_frame
+    frame = budget_frame(records)
+    if frame.empty:
+        return None
+    cases = ordered(frame.case.unique(), case_names())
+    fig, axes = plt.subplots(1, len(cases), figsize=(4.4 * len(cases), 3.6), squeeze=False)
+    for ax, case in zip(axes[0], cases):
+        f = frame[frame.case == case]
+        for ctrl in ordered(f.controller.unique(), controller_names()):
+            g = f[f.controller == ctrl].groupby("step").offset_over_eps
+            x = np.array(sorted(f[f.controller == ctrl].step.unique()))
+            label, color = label_color(ctrl)
+            mean, lo, hi = g.mean().reindex(x), g.min().reindex(x), g.max().reindex(x)
+            ax.plot(x, mean, "o-", color=color, label=label, ms=3)
+            ax.fill_between(x, lo, hi, color=color, alpha=0.15)
+        ax.axhline(1.0, color="k", lw=0.6, ls="--")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(case)
+        ax.set_xlabel("environment steps of training")
+        ax.set_ylabel("offset/ε on the development episodes")
+        ax.legend(fontsize=7)
+    fig.suptitle("Learners at equal environment steps (dashed: ε; bands: min–max over seeds)")
+    return _save(fig, out)

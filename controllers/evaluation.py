@@ -7,7 +7,8 @@ case's *training* sampler drawn from :data:`SEED` — the same episodes for ever
 evaluation scenario or a stress scenario — on the nominal plant, each for the full episode length
 without the early end, and scores the mean over episodes of ``mean |y − y_sp|/ε`` over each
 episode's last :data:`TAIL` of steps (the offset the policy leaves, in ε; worst output).  The
-training records carry the curve as ``budget_curve``: ``[{"step", "offset_over_eps"}]``.  The
+training records carry the curve as ``budget_curve``: ``[{"step", "offset_over_eps"}]``, and
+:func:`protocol` as ``budget_protocol``.  The
 evaluation draws no random numbers of the learner, so training is the same with or without it.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from .base import Measurement
 
-__all__ = ["BUDGET_MARKS", "EPISODES", "SEED", "TAIL", "marks_within", "score_policy"]
+__all__ = ["BUDGET_MARKS", "EPISODES", "SEED", "TAIL", "marks_within", "score_policy", "protocol"]
 
 #: environment steps at which a training run scores its policy (those it reaches)
 BUDGET_MARKS = (5_000, 12_000, 20_000, 50_000, 150_000, 250_000)
@@ -26,6 +27,11 @@ BUDGET_MARKS = (5_000, 12_000, 20_000, 50_000, 150_000, 250_000)
 EPISODES, SEED = 10, 31_415
 #: the scored tail of each episode (fraction of its steps)
 TAIL = 0.2
+
+
+def protocol() -> dict[str, Any]:
+    """What the curves are scored on (recorded with them as ``budget_protocol``)."""
+    return {"episodes": EPISODES, "seed": SEED, "tail": TAIL, "marks": list(BUDGET_MARKS)}
 
 
 def marks_within(steps: int) -> list[int]:

@@ -45,11 +45,13 @@ def test_marks_are_recorded_and_change_nothing(monkeypatch, name):
 
 
 def test_the_table_and_figure_read_the_records(tmp_path):
-    from bench.budgets import budget_figure, budget_frame, budget_lines
+    from bench.budgets import budget_frame, budget_lines
+    from bench.figures import budget_figure
 
     def rec(ctrl, seed, curve, scenario="nominal", **prep):
         return {"cell": {"case": "siso", "controller": ctrl, "seed": seed, "scenario": scenario},
-                "prepare": {"budget_curve": curve, "train_steps": curve[-1]["step"] if curve else 0, **prep}}
+                "prepare": {"budget_curve": curve, "train_steps": curve[-1]["step"] if curve else 0,
+                            "budget_protocol": evaluation.protocol(), **prep}}
     recs = [rec("td3", s, [{"step": 5000, "offset_over_eps": 2.0 + s}, {"step": 12000, "offset_over_eps": 1.0}])
             for s in (0, 1)]
     recs += [rec("ddpg", 0, [{"step": 5000, "offset_over_eps": 9.0}]),
@@ -61,6 +63,7 @@ def test_the_table_and_figure_read_the_records(tmp_path):
     assert "| td3 | 12,000 | 2.50 [2.00–3.00] (n=2) | 1.00 [1.00–1.00] (n=2) |" in text
     assert "| ddpg | 5,000 | 9.00 [9.00–9.00] (n=1) | — |" in text
     assert budget_figure(recs, tmp_path / "b.png").stat().st_size > 1000
+    assert f"the same {evaluation.EPISODES} fixed development episodes" in text
     assert budget_lines([]) == []
 
 

@@ -45,7 +45,7 @@ def _cells(name: str) -> list[tuple[str, object, object, object]]:
     if e.applies_to(plants.make_case("siso")):
         out.append(("siso", plants.make_case("siso", seed=0), _world(Cell("siso", name, 0)),
                     _world(Cell("siso", name, 0, "setpoints-high"))))
-    if e.learns_online:
+    if e.learns_online or e.needs_pretrain_case:   # td3_online learns online only by its options
         x = _short_plant_change(2.0, 2.0, 200)
         if e.applies_to(x):
             out.append(("short plant change", x, x, _short_plant_change(0.5, 3.0, 120)))

@@ -119,6 +119,10 @@ REFUSED = {
         "seed": [("siso/noise-1", "--seed", "100"), ("--seed", "109")],
         "nominal": [("siso/noise-1,mimo",), ("plant_change/nominal",)],
     },
+    "offset_free.py": {
+        "seed": [("siso", '{"algo": "TD3"}', "--seeds", "0,101"), ("mimo", "{}", "--seeds", "10")],
+        "nominal": [("siso/nominal", '{"algo": "TD3"}'), ("hvac/nominal", "{}", "--seeds", "1")],
+    },
     "nmpc_vs_ipopt_stress.py": {
         "seed": [("siso/", "--seed", "104"), ("--seed", "-1")],
         "nominal": [("siso/nominal",), ("hvac",)],

@@ -164,7 +164,7 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
     anneal = cfg.noise_sigma_final is not None
     selection: list[dict[str, Any]] = []
     best: tuple[float, int, dict] | None = None   # (score, step, learner state) of the best actor so far
-    from ..evaluation import marks_within
+    from ..evaluation import marks_within, protocol as budget_protocol
     marks = set(marks_within(steps))
     budget: list[dict[str, Any]] = []
     for step in range(1, steps + 1):
@@ -210,7 +210,8 @@ def train_offline(agent: DDPGAgent, case, cfg, reward: str, *, steps: int | None
         bar.close()
     out = {"train_steps": step, "train_s": time.perf_counter() - t0, "updates": agent.updates,
            "episodes": len(curve), "learning_curve": curve, "validation": vals,
-           "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered, "budget_curve": budget}
+           "replay_size": len(agent.replay), "replay_filtered": agent.replay.n_filtered, "budget_curve": budget,
+           "budget_protocol": budget_protocol()}
     if cfg.select_every:
         if selection and best is None:
             raise RuntimeError(f"checkpoint selection: every score was non-finite ({selection})")

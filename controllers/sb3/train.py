@@ -132,7 +132,8 @@ def train_model(case: Any, cfg: SB3Config, steps: int, *, progress: bool = False
               "updates": int(getattr(model, "_n_updates", 0)), "episodes": len(curve), "env": settings,
               "changes_from_sb3_defaults": changes_from_sb3_defaults(cfg), "learning_curve": curve}
     if marks is not None:
-        record["budget_curve"] = marks.curve
+        from ..evaluation import protocol
+        record["budget_curve"], record["budget_protocol"] = marks.curve, protocol()
     return model, record
 
 

@@ -18,7 +18,9 @@ ap.add_argument("--steps", type=int, default=None)
 ap.add_argument("--only", default="", help="run only the stressed scenarios whose name contains this")
 a = ap.parse_args()
 seeds = [int(s) for s in a.seeds.split(",")]
-protocol.guard(seeds=seeds, scenarios=[a.case + "/"])
+# CASE alone means its stressed scenarios; CASE/nominal (or CASE/anything naming it) is refused
+protocol.guard(seeds=seeds, scenarios=[a.case if "/" in a.case else a.case + "/"])
+a.case = a.case.split("/")[0]
 import numpy as np
 from plants import make_case
 from plants.scenarios import make_world, scenario_names
