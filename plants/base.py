@@ -253,17 +253,52 @@ class Plant:
     def steady_state(self, u: np.ndarray, d: np.ndarray | None = None, *, tol: float = 1e-10,
                      max_iter: int = 50) -> np.ndarray:
         """Steady state ``x = f(x, u, d)`` for constant ``u`` and ``d`` by Newton's method on the
-        CasADi Jacobian (exact in one step for the plants here, which are affine in ``x``)."""
+        CasADi Jacobian from ``x0`` (exact in one step for the affine plants).  Where the full
+        steps fail (a singular Jacobian, no convergence — e.g. a square root whose steps overshoot
+        into a clamped region) it starts again with backtracking steps (halved until the residual
+        falls by a quarter of the step fraction and ``I − ∂f/∂x`` stays invertible there);
+        ``RuntimeError`` if that fails too."""
         u = np.asarray(u, dtype=float).reshape(self.nu)
         d = np.asarray(self._d(d), dtype=float).reshape(self.nd)
-        x = np.array(self.x0, dtype=float)
+        x0 = np.array(self.x0, dtype=float)
+        try:
+            return self._newton(x0, u, d, tol, max_iter, damped=False)
+        except RuntimeError as exc:
+            try:
+                return self._newton(x0, u, d, tol, 4 * max_iter, damped=True)
+            except RuntimeError:
+                raise exc from None
+
+    def _newton(self, x: np.ndarray, u: np.ndarray, d: np.ndarray, tol: float, max_iter: int,
+                damped: bool) -> np.ndarray:
         eye = np.eye(self.nx)
-        for _ in range(max_iter):
+
+        def residual(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             A, _, _, _, fx = self._jacobians(x, u, d)
-            r = np.array(fx, dtype=float).reshape(self.nx) - x
+            return np.array(fx, dtype=float).reshape(self.nx) - x, np.array(A, dtype=float)
+        r, A = residual(x)
+        for _ in range(max_iter):
             if np.max(np.abs(r)) < tol:
                 return x
-            x = x + np.linalg.solve(eye - np.array(A, dtype=float), r)
+            try:
+                step = np.linalg.solve(eye - A, r)
+            except np.linalg.LinAlgError:
+                raise RuntimeError(f"{self.name}: no steady state for u={u}, d={d}: I − ∂f/∂x is singular at "
+                                   f"x={x} (a flat region of f?)") from None
+            if not damped:
+                x = x + step
+                r, A = residual(x)
+                continue
+            norm, alpha = float(np.max(np.abs(r))), 1.0
+            for _ in range(30):
+                r_new, A_new = residual(x + alpha * step)
+                if (np.all(np.isfinite(r_new)) and float(np.max(np.abs(r_new))) <= (1.0 - 0.25 * alpha) * norm
+                        and np.linalg.cond(eye - A_new) < 1e12):    # not into a flat (clamped) region
+                    break
+                alpha *= 0.5
+            x, r, A = x + alpha * step, r_new, A_new
+        if np.max(np.abs(r)) < tol:
+            return x
         raise RuntimeError(f"{self.name}: no steady state after {max_iter} Newton steps for u={u}, d={d}")
 
     def steady_states(self, u: np.ndarray, d: np.ndarray | None = None, *, starts: Sequence[np.ndarray] = (),

@@ -72,3 +72,85 @@ def test_an_unknown_plugin_is_one_line(capsys):
     assert main(["run", "--plugin", "no_such_module_here", "--all"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no_such_module_here" in err[0]
+
+
+#: a continuous-time tank, discretised with plants.base.rk4, as a user's module outside the project
+CONTINUOUS = '''
+"""dh/dt = (q − k·√h)/A: a draining tank, sampled every second by RK4."""
+from dataclasses import dataclass
+from typing import Any, ClassVar
+import numpy as np
+import plants
+from plants.base import Plant, as_array, fmax, rk4, sqrt, vec
+from plants.cases import Case, segments_from
+
+
+@dataclass(frozen=True, repr=False)
+class DrainTank(Plant):
+    name: ClassVar[str] = "drain_tank"
+    state_names: ClassVar[tuple] = ("h",)
+    state_units: ClassVar[tuple] = ("m",)
+    input_names: ClassVar[tuple] = ("q",)
+    input_units: ClassVar[tuple] = ("m3/s",)
+    output_names: ClassVar[tuple] = ("h",)
+    output_units: ClassVar[tuple] = ("m",)
+    default_params: ClassVar[dict] = {"k": 1.0, "area": 5.0}
+    gain_params: ClassVar[tuple] = ("k",)
+    time_params: ClassVar[tuple] = ("area",)
+    u_min: ClassVar[np.ndarray] = as_array([0.1])      # a minimum flow: the empty tank has no steady state
+    u_max: ClassVar[np.ndarray] = as_array([2.0])
+    y_min: ClassVar[np.ndarray] = as_array([0.0])
+    y_max: ClassVar[np.ndarray] = as_array([3.0])
+    x0: ClassVar[np.ndarray] = as_array([0.2])
+    d_nominal: ClassVar[np.ndarray] = as_array([])
+
+    def fc(self, x: Any, u: Any, d: Any = None) -> Any:
+        return vec((u[0] - self.params["k"] * sqrt(fmax(x[0], 1e-9))) / self.params["area"])
+
+    def f(self, x: Any, u: Any, d: Any = None, d_next: Any = None) -> Any:
+        return rk4(self.fc, x, u, d, self.dt, substeps=2)
+
+    def h(self, x: Any) -> Any:
+        return vec(x[0])
+
+
+def build(seed):
+    return Case(name="drain", plant=DrainTank(), eps=np.array([0.02]), x0=np.array([0.2]),
+                segments=segments_from([[1.0], [0.6]], 80), d=np.zeros((161, 0)), seed=seed,
+                _sample_setpoint=lambda rng: np.array([rng.uniform(0.2, 2.0)]),
+                _sample_x0=lambda rng, sp: np.array([rng.uniform(0.1, 2.5)]),
+                description="a draining tank (continuous time, RK4), level 1.0 -> 0.6 m, 80 s each")
+
+
+plants.register_plant(DrainTank)
+plants.register_case("drain", build)
+'''
+
+
+def test_a_continuous_time_plugin_runs_every_controller_reports_and_checks(tmp_path, monkeypatch, capsys):
+    """The README's three steps, end to end, for a continuous-time plant outside the project."""
+    pkg = tmp_path / "site"
+    pkg.mkdir()
+    (pkg / "drain_plug.py").write_text(CONTINUOUS, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(pkg))
+    monkeypatch.delenv(plugins.ENV, raising=False)
+    out = tmp_path / "run"
+    try:
+        rc = main(["run", "--plugin", "drain_plug", "--case", "drain", "--profile", "quick", "--out", str(out),
+                   "--quiet", "--jobs", "1"] + [a for c in ("pid", "lmpc", "nmpc", "ddpg") for a in ("--controller", c)])
+        assert rc == 0, capsys.readouterr().err
+        df = pd.read_csv(out / "metrics.csv")
+        assert {"pid", "lmpc", "nmpc", "ddpg"} <= set(df.controller)
+        off = df[(df.metric == "offset_over_eps")].set_index("controller").value
+        assert off["pid"] <= 1.0 and off["lmpc"] <= 1.0 and off["nmpc"] <= 1.0   # offset-free from a non-steady start
+        assert main(["report", str(out)]) == 0
+        assert "## drain" in (out / "summary.md").read_text()
+        assert main(["check", str(out), "--baseline", str(out / "metrics.csv")]) == 0
+        assert "drain/mismatch-gain-1.2" in __import__("plants.scenarios", fromlist=["x"]).scenario_names("drain")
+    finally:
+        plants.unregister_case("drain")
+        plants.PLANTS.pop("drain_tank", None)
+        sys.modules.pop("drain_plug", None)
+        if "drain_plug" in plugins.LOADED:
+            plugins.LOADED.remove("drain_plug")
+        os.environ.pop(plugins.ENV, None)
