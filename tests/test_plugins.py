@@ -30,11 +30,16 @@ def plugin_dir(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(pkg))
     monkeypatch.delenv(plugins.ENV, raising=False)
     yield pkg
-    plants.unregister_case("plug_toy")
-    plants.PLANTS.pop("plug_tank", None)
-    sys.modules.pop("my_plug", None)
-    if "my_plug" in plugins.LOADED:
-        plugins.LOADED.remove("my_plug")
+    _unload("my_plug", "plug_toy", "plug_tank")
+
+
+def _unload(module: str, case: str, plant: str) -> None:
+    """Forget a plug-in this process loaded (its case, plant, module and the environment variable)."""
+    plants.unregister_case(case)
+    plants.PLANTS.pop(plant, None)
+    sys.modules.pop(module, None)
+    if module in plugins.LOADED:
+        plugins.LOADED.remove(module)
     os.environ.pop(plugins.ENV, None)
 
 
@@ -148,9 +153,4 @@ def test_a_continuous_time_plugin_runs_every_controller_reports_and_checks(tmp_p
         assert main(["check", str(out), "--baseline", str(out / "metrics.csv")]) == 0
         assert "drain/mismatch-gain-1.2" in __import__("plants.scenarios", fromlist=["x"]).scenario_names("drain")
     finally:
-        plants.unregister_case("drain")
-        plants.PLANTS.pop("drain_tank", None)
-        sys.modules.pop("drain_plug", None)
-        if "drain_plug" in plugins.LOADED:
-            plugins.LOADED.remove("drain_plug")
-        os.environ.pop(plugins.ENV, None)
+        _unload("drain_plug", "drain", "drain_tank")
