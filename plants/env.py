@@ -65,7 +65,8 @@ class ProcessControlEnv(gym.Env):
     measures disturbances (only the coil; :func:`default_include_disturbances`).  Bounds: outputs
     and setpoints in the plant's reachable output range (``plant.y_min … plant.y_max``; paper
     machine [0, 12.5] %, distillation [−43.2, 43.9] × [−54.8, 54.1], coil [0, 100] °C);
-    disturbances in their walk range.  Not normalised (the wrapper adds nothing of its own).
+    disturbances in their walk range.  ``include_state=True`` appends the plant's states (every
+    state is measured here; unbounded entries).  Not normalised (the wrapper adds nothing of its own).
 
     ## Rewards
     ``"linear"`` — eq. 17: ``c`` when every output is within ``ε`` of its setpoint after the step,
@@ -116,7 +117,7 @@ class ProcessControlEnv(gym.Env):
                  c: float = 1.0, eps: float | list[float] | None = None, include_disturbances: bool | None = None,
                  max_steps: int | None = None, hold_steps: int | None = None, case_seed: int = 0,
                  normalize_actions: bool = False, time_limit: str = "internal",
-                 render_mode: str | None = None, plant_sampler: Any = None) -> None:
+                 render_mode: str | None = None, plant_sampler: Any = None, include_state: bool = False) -> None:
         self.case = make_case(case, seed=case_seed) if isinstance(case, str) else case
         #: train mode: ``plant_sampler(np_random) -> Plant`` draws each episode's plant (domain
         #: randomisation, e.g. ``lambda rng: case.plant.randomized(rng, 0.15, 0.15)``); None: nominal
@@ -136,7 +137,8 @@ class ProcessControlEnv(gym.Env):
             raise ValueError(f"time_limit={time_limit!r} is unknown; allowed: ['internal', 'wrapper']")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is unknown; allowed: {self.metadata['render_modes'] + [None]}")
-        for flag, v in (("normalize_actions", normalize_actions), ("include_disturbances", include_disturbances)):
+        for flag, v in (("normalize_actions", normalize_actions), ("include_disturbances", include_disturbances),
+                        ("include_state", include_state)):
             if not isinstance(v, bool) and not (flag == "include_disturbances" and v is None):
                 raise ValueError(f"{flag} must be True or False, got {v!r}")
         self.mode, self.reward_name, self.c = mode, reward, float(c)
@@ -150,6 +152,8 @@ class ProcessControlEnv(gym.Env):
         if include_disturbances and plant.nd == 0:
             raise ValueError(f"include_disturbances=True but plant {plant.name!r} has no disturbances")
         self.include_d = include_disturbances
+        #: the plant's (measured) states appended after everything else (unbounded Box entries)
+        self.include_state = include_state
         for name, v in (("max_steps", max_steps), ("hold_steps", hold_steps)):
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1):
                 raise ValueError(f"{name} must be an integer ≥ 1 or None, got {v!r}")
@@ -165,6 +169,9 @@ class ProcessControlEnv(gym.Env):
         if self.include_d:
             lo = np.concatenate([lo, plant.d_min])  # type: ignore[attr-defined]
             hi = np.concatenate([hi, plant.d_max])  # type: ignore[attr-defined]
+        if include_state:
+            lo = np.concatenate([lo, np.full(plant.nx, -np.inf)])
+            hi = np.concatenate([hi, np.full(plant.nx, np.inf)])
         self.observation_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
         if normalize_actions:
             self.action_space = spaces.Box(-1.0, 1.0, shape=(plant.nu,), dtype=np.float32)
@@ -267,6 +274,8 @@ class ProcessControlEnv(gym.Env):
         parts = [self._plant.output(self._x), self._sp[i]]
         if self.include_d:
             parts.append(self._d[self._t])
+        if self.include_state:
+            parts.append(self._x)
         return np.concatenate(parts).astype(np.float32)
 
     def _info(self) -> dict[str, Any]:

@@ -50,3 +50,21 @@ def test_online_needs_plant_changes_and_an_off_policy_agent():
     from controllers.sb3 import SB3Config
     with pytest.raises(ValueError, match="on-policy"):
         SB3Config(algo="PPO", online=True)
+
+
+def test_the_state_observation_option():
+    """observe_state appends the plant's states, in training and in deployment, and keys the model."""
+    from controllers.sb3 import SB3Config
+    from controllers.sb3.train import make_train_env
+    case = make_case("mimo", seed=0)
+    cfg = SB3Config(algo="TD3", profile="quick", observe_state=True)
+    env = make_train_env(case, cfg)
+    obs, info = env.reset(seed=2)
+    assert obs.shape == (4 + case.plant.nx,) and np.allclose(obs[4:], info["x"], rtol=1e-6)
+    ctl = make_controller("td3", case, profile="quick", observe_state=True)
+    m = Measurement(0, np.ones(2), np.ones(2), np.zeros(0), np.arange(case.plant.nx, dtype=float))
+    assert np.array_equal(ctl.observation(m)[4:], np.arange(case.plant.nx, dtype=np.float32))
+    plain = SB3Config(algo="TD3", profile="quick")
+    from controllers.sb3.train import env_settings
+    assert "include_state" not in env_settings(make_train_env(case, plain))
+    assert env_settings(env)["include_state"] is True

@@ -150,6 +150,8 @@ class SB3Config:
     reward: str | None = None         # "linear" (eq. 17) | "polar" (eq. 18) | "case" | None → the env default (eq. 17)
     reward_c: float = 1.0             # eq. 17 bonus c inside ε
     include_disturbances: bool | None = None  # measured disturbances in the state; None → env default (the coil: yes)
+    observe_state: bool = False       # also observe the plant's (measured) states x, after ⟨y, y_sp[, d]⟩ (the
+                                      #   environment's include_state); False: the paper's output observation
     episode_steps: int | None = None  # training episode length (None → the case's 200, §8.1)
     hold_steps: int | None = None     # §8.1 early end after this many steps within ε (None → the case's 5)
     normalize_actions: bool = True    # train on the [−1, 1] action box (env normalize_actions); False: physical
@@ -253,7 +255,7 @@ class SB3Config:
 
     #: fields added after models were cached: part of the key only when set, so that the keys of every
     #: configuration without them (and their cached models) stay what they were
-    KEYED_ONLY_IF_SET = frozenset({"integral", "pid_gains", "randomize_gain", "randomize_time"})
+    KEYED_ONLY_IF_SET = frozenset({"integral", "pid_gains", "randomize_gain", "randomize_time", "observe_state"})
 
     def training_key(self, case: str, steps: int, env: dict[str, Any]) -> str:
         """A file-name-safe key for the model that training on ``case`` for ``steps`` env steps with

@@ -58,6 +58,7 @@ class SB3Controller(Controller):
         env = make_train_env(self._train_case(), config)    # validates the reward/state options now
         self.env_settings = env_settings(env)
         self.include_d = bool(env.unwrapped.include_d)
+        self.include_x = bool(env.unwrapped.include_state)
         from plants.env import action_map
         self._u_mid, self._u_half = action_map(case.plant)
         self._normalized = bool(self.env_settings["normalize_actions"])   # the policy acts in [−1, 1], else physical
@@ -153,7 +154,8 @@ class SB3Controller(Controller):
             from .online import OnlineLearner
             self._online = OnlineLearner(model, self.config, REWARDS[self.env_settings["reward"]], self.case.eps,
                                          self.env_settings["reward_c"])
-        n_obs = 2 * self.plant.ny + (self.plant.nd if self.include_d else 0) + (self._law.n_extra if self._law else 0)
+        n_obs = (2 * self.plant.ny + (self.plant.nd if self.include_d else 0) + (self.plant.nx if self.include_x else 0)
+                 + (self._law.n_extra if self._law else 0))
         if self.policy.n_in != n_obs:
             raise ValueError(f"the model's policy takes {self.policy.n_in} inputs, the controller gives {n_obs}")
         self.train_info = record
@@ -174,13 +176,19 @@ class SB3Controller(Controller):
             self._online.start()
 
     def observation(self, m: Measurement) -> np.ndarray:
-        """The environment's observation ``⟨y, y_sp[, d]⟩`` (float32) for measurement ``m``."""
+        """The environment's observation ``⟨y, y_sp[, d][, x]⟩`` (float32) for measurement ``m``."""
+        parts = [m.y, m.y_sp]
         if self.include_d:
             d = np.asarray(m.d)
             if d.shape != (self.plant.nd,):
                 raise ValueError(f"measurement d must have shape ({self.plant.nd},), got {d.shape}")
-            return np.concatenate((m.y, m.y_sp, d)).astype(np.float32)
-        return np.concatenate((m.y, m.y_sp)).astype(np.float32)
+            parts.append(d)
+        if self.include_x:
+            x = np.asarray(m.x)
+            if x.shape != (self.plant.nx,):
+                raise ValueError(f"measurement x must have shape ({self.plant.nx},), got {x.shape}")
+            parts.append(x)
+        return np.concatenate(parts).astype(np.float32)
 
     def act(self, m: Measurement) -> np.ndarray:
         check_measurement(m, self.plant.ny)

@@ -58,7 +58,8 @@ def make_train_env(case: Any, cfg: SB3Config):
             return nominal.randomized(rng, cfg.randomize_gain, cfg.randomize_time)
     env = ProcessControlEnv(case, mode="train", normalize_actions=cfg.normalize_actions and law is None,
                             reward=cfg.reward, c=cfg.reward_c, include_disturbances=cfg.include_disturbances,
-                            max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps, plant_sampler=sampler)
+                            max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps, plant_sampler=sampler,
+                            include_state=cfg.observe_state)
     if law is None:
         return env
     from ..shaping import ShapedEnv
@@ -72,6 +73,8 @@ def env_settings(env: Any) -> dict[str, Any]:
     out = {"reward": base.reward_name, "reward_c": base.c, "include_disturbances": bool(base.include_d),
            "episode_steps": base.max_steps, "hold_steps": base.hold_steps, "eps": np.asarray(base.eps).tolist(),
            "normalize_actions": bool(base.normalize_actions) or law is not None}
+    if base.include_state:      # keyed only when set: the keys of models trained before the option stay
+        out["include_state"] = True
     if law is not None:
         out.update(law.settings())
     return out
