@@ -108,7 +108,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def _selection_args(r: argparse.ArgumentParser, cases: tuple[str, ...], ctrls: tuple[str, ...]) -> None:
     """What ``run`` and ``plan`` select: suite, scenarios, cases, controllers, profile, seeds."""
-    r.add_argument("--all", action="store_true", help="every controller on every case (= --suite nominal)")
+    r.add_argument("--all", action="store_true",
+                   help="every controller on every case (= --suite nominal; --case/--controller narrow it)")
     r.add_argument("--suite", choices=["nominal", "stress", "drl", "all"], default=None,
                    help="nominal: every controller on every case; stress: the same on every scenario of "
                         "`python -m bench scenarios`; drl: the modern DRL rows on every case and scenario; all: "
@@ -138,7 +139,7 @@ def _check_selection(a: argparse.Namespace) -> dict[str, Any]:
     if a.seeds is not None and a.seeds < 1:
         raise UsageError(f"--seeds must be ≥ 1, got {a.seeds}")
     _resolve_controllers(a.controller)
-    everything = a.all or (a.suite and not a.case and not a.controller)
+    everything = (a.all or a.suite) and not a.case and not a.controller   # --case/--controller narrow --all
     return dict(cases=None if everything else a.case, controllers=None if everything else a.controller,
                 seeds=a.seeds, scenarios=a.scenario, suite=a.suite or "nominal")
 

@@ -141,8 +141,8 @@ def test_a_continuous_time_plugin_runs_every_controller_reports_and_checks(tmp_p
     monkeypatch.delenv(plugins.ENV, raising=False)
     out = tmp_path / "run"
     try:
-        rc = main(["run", "--plugin", "drain_plug", "--case", "drain", "--profile", "quick", "--out", str(out),
-                   "--quiet", "--jobs", "1"] + [a for c in ("pid", "lmpc", "nmpc", "ddpg") for a in ("--controller", c)])
+        rc = main(["run", "--plugin", "drain_plug", "--all", "--case", "drain", "--profile", "quick", "--out", str(out),
+                   "--quiet", "--jobs", "1"])
         assert rc == 0, capsys.readouterr().err
         df = pd.read_csv(out / "metrics.csv")
         assert {"pid", "lmpc", "nmpc", "ddpg"} <= set(df.controller)
