@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..shaping import measurement
 from .agent import DDPGAgent
 
 __all__ = ["train_offline", "validate", "noise_sigma_at", "SELECT_SEED"]
@@ -61,7 +62,6 @@ class _States:
         """The state after a step that applied ``u_applied`` (None: an episode's first state)."""
         if self.law is None:
             return self.sc.obs(obs)
-        from ..shaping import measurement
         if u_applied is not None:
             self.law.record_input(u_applied)
         return self.sc.obs(np.concatenate([obs, self.law.extra(measurement(obs, info, self.sc.ny))]))
@@ -80,11 +80,6 @@ def _make_env(case, cfg, reward: str):
     return ProcessControlEnv(case, mode="train", reward=reward, c=cfg.reward_c,
                              include_disturbances=cfg.include_disturbances,
                              max_steps=cfg.episode_steps, hold_steps=cfg.hold_steps, plant_sampler=sampler)
-
-
-def _measurement(obs, info, ny):
-    from ..shaping import measurement
-    return measurement(obs, info, ny)
 
 
 def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed: int = SELECT_SEED) -> dict[str, float]:
@@ -106,7 +101,7 @@ def validate(agent: DDPGAgent, case, cfg, reward: str, episodes: int = 10, seed:
         done = False
         while not done:
             y, ysp = obs[:ny], obs[ny:2 * ny]
-            extra = None if law is None else law.extra(_measurement(obs, info, ny))
+            extra = None if law is None else law.extra(measurement(obs, info, ny))
             u = pol(y, ysp, obs[2 * ny:2 * ny + sc.nd] if sc.nd else None, extra)
             obs, _, term, trunc, info = env.step(np.clip(u, env.case.plant.u_min, env.case.plant.u_max))
             if law is not None:
